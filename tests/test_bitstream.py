@@ -159,7 +159,7 @@ def stream() -> bytes:
 
 def test_container_round_trip(stream):
     header, sections = read_container(stream)
-    assert header.version == FORMAT_VERSION == (1, 0)
+    assert header.version == FORMAT_VERSION == (1, 1)
     assert header.flags == 0 and header.section_count == 4
     assert header.stream_length == len(stream)
     assert [(t, bytes(p)) for t, p in sections] == SECTIONS
@@ -168,7 +168,7 @@ def test_container_round_trip(stream):
 
 def test_container_layout_is_as_documented(stream):
     assert stream[:6] == MAGIC == b"SMSH\r\n"
-    assert stream[6:8] == b"\x01\x00"
+    assert stream[6:8] == bytes(FORMAT_VERSION)
     flags, count, length, crc = struct.unpack_from("<HIQI", stream, 8)
     assert (flags, count, length) == (0, 4, len(stream))
     assert crc == zlib.crc32(stream[:22])
@@ -246,7 +246,7 @@ def test_reserved_header_flags(stream):
     b[8:10] = struct.pack("<H", 0x0004)
     with pytest.raises(CorruptStreamError):
         read_container(_rehash_header(b))
-    b[7] = 1  # a newer minor version may have defined the bit: unsupported, not corrupt
+    b[7] = FORMAT_VERSION[1] + 1  # a newer minor version may have defined the bit: unsupported
     with pytest.raises(UnsupportedVersionError):
         read_container(_rehash_header(b))
 
@@ -267,7 +267,7 @@ def _section(tag: int, flags: int, payload: bytes) -> bytes:
 
 def _container(sections: list[bytes]) -> bytes:
     body = b"".join(sections)
-    head = MAGIC + b"\x01\x00" + struct.pack("<HIQ", 0, len(sections), 26 + len(body))
+    head = MAGIC + bytes(FORMAT_VERSION) + struct.pack("<HIQ", 0, len(sections), 26 + len(body))
     return head + struct.pack("<I", zlib.crc32(head)) + body
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -214,15 +212,12 @@ def test_real_sequences(rel, frames):
     F = d["faces"].astype(np.int64)
     keys = d["vertices"][frames].astype(np.float64)
     n = keys.shape[1]
-    t = time.perf_counter()
     conn = encode_connectivity(F, n)
     data, dec = encode_keyframes(keys, F)
-    t_enc = time.perf_counter() - t
     G = decode_connectivity(conn, n)
     out = decode_keyframes(data, G, n)
     np.testing.assert_array_equal(G, F)
     assert np.array_equal(out, dec)
     assert np.abs(dec - keys).max() <= 0.5 * _step(keys, 12) * (1 + 1e-9)
     # measured: horse 14.9 + 22.5, chicken 27.2 + 33.9 bits per vertex (2 key-frames)
-    assert (len(conn) + len(data)) * 8 / n < 68
-    assert t_enc < 5.0
+    assert (len(conn) + len(data)) * 8 / n < 68  # (speed: make bench, not a timed test)

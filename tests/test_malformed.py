@@ -17,7 +17,7 @@ import pytest
 
 import spectramesh
 from spectramesh import synthetic
-from spectramesh.bitstream import SectionTag
+from spectramesh.bitstream import FORMAT_VERSION, SectionTag
 from spectramesh.codec import stream_info
 from spectramesh.codec.params import (
     MAX_FRAMES,
@@ -40,6 +40,8 @@ from spectramesh.errors import (
     UnsupportedVersionError,
 )
 from spectramesh.fuzz import Section, parse_sections, seal
+
+NEWER = FORMAT_VERSION[1] + 1  #: a minor version newer than this decoder's
 
 DECODER_CHANGE = ("needs the decoder.py change reported in docs/robustness.md "
                   "(check_stream_budget called after read_params)")
@@ -147,7 +149,7 @@ def test_unknown_major_version(stream, major):
 
 
 def test_newer_minor_version_still_decodes(stream):
-    out = spectramesh.decode(reheader(stream, minor=1), workers=1)
+    out = spectramesh.decode(reheader(stream, minor=NEWER), workers=1)
     assert np.isfinite(out.vertices).all()
 
 
@@ -155,7 +157,7 @@ def test_newer_minor_version_still_decodes(stream):
 def test_reserved_header_flags(stream, bit):
     expect(reheader(stream, flags=1 << bit), CorruptStreamError)
     # A newer minor version may define the bit: unsupported, not corrupt.
-    expect(reheader(stream, flags=1 << bit, minor=1), UnsupportedVersionError)
+    expect(reheader(stream, flags=1 << bit, minor=NEWER), UnsupportedVersionError)
 
 
 @pytest.mark.parametrize("bit", range(1, 16))
@@ -163,7 +165,7 @@ def test_reserved_section_flags(stream, bit):
     p = parse_sections(stream)
     p.sections[2].flags |= 1 << bit
     expect(seal(p), CorruptStreamError)
-    p.minor = 1
+    p.minor = NEWER
     expect(seal(p), UnsupportedVersionError)
 
 
@@ -199,7 +201,8 @@ def test_tag_zero_and_unknown_tags(stream):
     p = parse_sections(stream)
     p.sections.insert(1, Section(0, 0, b""))
     expect(seal(p), CorruptStreamError)
-    for tag in (13, 0x7FFF, 0x8000, 0xFFFE):
+    for tag in (max(t for t in SectionTag if t != SectionTag.EXTENSION) + 1, 0x7FFF, 0x8000,
+                0xFFFE):
         p = parse_sections(stream)
         p.sections.insert(1, Section(tag, 1, b"x"))  # REQUIRED: must be refused
         expect(seal(p), UnsupportedVersionError)

@@ -60,7 +60,7 @@ __all__ = [
 #: "SMSH" then CR LF: a text-mode transfer that rewrites line ends (CRLF -> LF or
 #: LF -> CRLF) changes these bytes, so such damage shows as BadMagicError at once.
 MAGIC = b"SMSH\r\n"
-FORMAT_VERSION = (1, 0)  #: the version this library writes
+FORMAT_VERSION = (1, 1)  #: the version this library writes
 MAX_SECTIONS = 65536
 HEADER_SIZE_V1 = 26
 SECTION_HEAD_SIZE = 12
@@ -85,6 +85,7 @@ class SectionTag(IntEnum):
     INDEX = 10  #: random access / seek table (an accelerator: optional)
     METADATA = 11  #: names, times, free-form extras (optional)
     ISOLATED = 12  #: trajectories of vertices on no triangle (unreferenced vertices)
+    TOOLS = 13  #: (1.1) the coding tool of each cluster; absent: all PREDICTIVE (1.0)
     EXTENSION = 0xFFFF  #: a generic extension envelope (optional)
 
 
@@ -104,8 +105,8 @@ class SectionFlags(IntFlag):
     REQUIRED = 1  #: a decoder that does not know the tag must refuse the stream
 
 
-_HEADER_DEFINED = {0: 0}  # minor version -> header flag bits defined in it (major 1)
-_SECTION_DEFINED = {0: int(SectionFlags.REQUIRED)}
+_HEADER_DEFINED = {0: 0, 1: 0}  # minor version -> header flag bits defined in it (major 1)
+_SECTION_DEFINED = {0: int(SectionFlags.REQUIRED), 1: int(SectionFlags.REQUIRED)}
 
 
 @dataclass(frozen=True)

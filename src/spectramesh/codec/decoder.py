@@ -11,7 +11,8 @@ from ..animation import Animation
 from ..bitstream import SectionTag, read_container
 from ..coding.coefficients import decode_cluster_coefficients
 from ..coding.connectivity import decode_connectivity
-from ..coding.keyframes import decode_keyframes
+from ..coding.keyframes import coding_order, decode_keyframes
+from ..coding.trajectory import BlockShape, SpatialCoder, block_header, decode_block
 from ..errors import CorruptStreamError, FormatError, SpectrameshError, UsageError
 from ..geometry.rigid import apply_rigid, decode_motion
 from ..spectral import SpectralBasis
@@ -21,12 +22,15 @@ from .metadata import read_metadata
 from .parallel import run_tasks
 from .params import (
     ClusterInfo,
+    ClusterTool,
     DecoderFlags,
     MassKind,
     StreamParams,
     check_stream_budget,
     read_clusters,
     read_params,
+    read_tools,
+    with_tools,
 )
 
 _REQUIRED = (SectionTag.PARAMS, SectionTag.CONNECTIVITY, SectionTag.KEYFRAMES,
@@ -69,6 +73,15 @@ class ParsedStream:
         self.labels, self.clusters = read_clusters(
             mv, self.params.n_frames, self.params.n_vertices, off,
             frame_choice=bool(self.params.decoder & DecoderFlags.FRAME_CHOICE))
+        n_tools = len(by_tag.get(SectionTag.TOOLS, []))
+        if n_tools > 1:
+            raise CorruptStreamError(f"{n_tools} TOOLS sections (at most one)",
+                                     section="TOOLS")
+        if n_tools:
+            mv, off = by_tag[SectionTag.TOOLS][0]
+            tools = read_tools(mv, len(self.clusters), off)
+            self.clusters = with_tools(self.clusters, tools, self.params.n_vertices,
+                                       by_tag[SectionTag.CLUSTERS][0][1])
         coefs = by_tag.get(SectionTag.COEFFICIENTS, [])
         if len(coefs) != len(self.clusters):
             raise CorruptStreamError(
@@ -115,12 +128,20 @@ class Decoder:
         mv, off = self.stream.section(SectionTag.CONNECTIVITY)
         self.faces = decode_connectivity(mv, n_vertices=p.n_vertices, n_faces=p.n_faces)
         mv, off = self.stream.section(SectionTag.KEYFRAMES)
-        self.keys = decode_keyframes(mv, self.faces, p.n_vertices, len(self.stream.clusters),
-                                     base_offset=off)
-        if self.keys.shape[0] != len(self.stream.clusters):  # checked inside; kept as a guard
-            raise CorruptStreamError(f"{self.keys.shape[0]} key-frames for "
-                                     f"{len(self.stream.clusters)} clusters",
-                                     section="KEYFRAMES", offset=off)
+        # One key-frame per cluster that has a basis (all of them before format 1.1).
+        keyed = [j for j, c in enumerate(self.stream.clusters) if c.tool.spectral]
+        self.keys: list = [None] * len(self.stream.clusters)
+        if keyed:
+            keys = decode_keyframes(mv, self.faces, p.n_vertices, len(keyed), base_offset=off)
+            if keys.shape[0] != len(keyed):  # checked inside; kept as a guard
+                raise CorruptStreamError(f"{keys.shape[0]} key-frames for {len(keyed)} "
+                                         f"clusters", section="KEYFRAMES", offset=off)
+            for j, K in zip(keyed, keys, strict=True):
+                self.keys[j] = K
+        elif len(mv):
+            raise CorruptStreamError(f"{len(mv)} bytes of key-frames, but no cluster has a "
+                                     f"key-frame", section="KEYFRAMES", offset=off)
+        self._traversal = None
         mv, off = self.stream.section(SectionTag.MOTION)
         self.R, self.t = decode_motion(mv, p.n_frames, base_offset=off)
         iso = self.stream.isolated
@@ -135,12 +156,20 @@ class Decoder:
     def params(self) -> StreamParams:
         return self.stream.params
 
+    @property
+    def traversal(self):
+        """The mesh's prediction order (vertex-domain clusters), computed once."""
+        if self._traversal is None:
+            self._traversal = coding_order(self.faces, self.params.n_vertices)
+        return self._traversal
+
     def cluster_task(self, j: int) -> tuple:
         """Arguments of :func:`decode_cluster` for cluster ``j`` (picklable)."""
         mv, off = self.stream.section(SectionTag.COEFFICIENTS, j)
         p = self.stream.params
-        return (j, self.keys[j], self.faces, self.stream.clusters[j], bytes(mv), off,
-                int(p.decoder), int(p.mass))
+        info = self.stream.clusters[j]
+        key = self.keys[j] if info.tool.spectral else self.traversal
+        return (j, key, self.faces, info, bytes(mv), off, int(p.decoder), int(p.mass))
 
     def decode_cluster(self, j: int) -> tuple[np.ndarray, np.ndarray]:
         """Return ``(frames (n,), aligned positions (n, V, 3))`` of cluster ``j``."""
@@ -170,9 +199,23 @@ class ClusterState:
         ``PARAMS.decoder`` flags and ``PARAMS.mass``.
     """
 
-    def __init__(self, j: int, K: np.ndarray, faces: np.ndarray, info: ClusterInfo,
+    def __init__(self, j: int, K, faces: np.ndarray, info: ClusterInfo,
                  payload: bytes, offset: int, decoder: int, mass: int):
         self.flags = DecoderFlags(decoder)
+        self.info, self.j, self.offset = info, j, offset
+        self.coded = info.coded_frames
+        self.dt = None
+        if info.tool == ClusterTool.VERTEX_PCA:
+            # ``K`` is the mesh's traversal here: no key-frame, no basis
+            self.K = None
+            n = int(info.k)
+            shape = BlockShape(n, max(1, self.coded.size), SpatialCoder.MESH, traversal=K,
+                               mean=True)
+            Z = decode_block(payload, shape, info.steps, section="COEFFICIENTS",
+                             base_offset=offset)
+            self.Y = np.ascontiguousarray(Z.transpose(2, 0, 1))
+            self.n_vertices = n
+            return
         kind = "voronoi" if MassKind(mass) == MassKind.VORONOI else "barycentric"
         self.basis = SpectralBasis(K, faces, info.k_requested, mass=kind)
         if self.basis.k != info.k:
@@ -180,12 +223,24 @@ class ClusterState:
                 f"cluster {j}: the key-frame's basis has {self.basis.k} vectors, the "
                 f"stream {info.k} (a key-frame that does not match its coefficients)",
                 section="CLUSTERS")
-        self.K, self.info, self.j, self.offset = K, info, j, offset
-        self.coded = info.coded_frames
+        self.K = K
+        self.n_vertices = K.shape[0]
         C_key = self.basis.project(K)
-        self.C = decode_cluster_coefficients(payload, C_key, info.steps, info.bands,
-                                             self.coded.size, info.k, base_offset=offset)
-        self.dt = None
+        if info.tool == ClusterTool.SPECTRAL_PCA:
+            if self.coded.size:
+                shape = BlockShape(info.k, self.coded.size, SpatialCoder.BANDS,
+                                   bands=info.bands)
+                Z = decode_block(payload, shape, info.steps, section="COEFFICIENTS",
+                                 base_offset=offset)
+                self.C = C_key + Z.transpose(2, 0, 1)
+            elif len(payload):
+                raise CorruptStreamError(f"cluster {j}: coefficients for no coded frame",
+                                         section="COEFFICIENTS", offset=offset)
+            else:
+                self.C = np.zeros((0, info.k, 3))
+        else:
+            self.C = decode_cluster_coefficients(payload, C_key, info.steps, info.bands,
+                                                 self.coded.size, info.k, base_offset=offset)
         if self.coded.size and self.flags & DecoderFlags.DEFORMATION_TRANSFER:
             self.dt = DeformationTransfer(K, faces, self.basis.reconstruct(C_key))
 
@@ -194,7 +249,9 @@ class ClusterState:
         cluster (default: all of them, in time order)."""
         info = self.info
         frames = info.frames if frames is None else np.asarray(frames, dtype=np.int64)
-        out = np.empty((frames.size, self.K.shape[0], 3))
+        if info.tool == ClusterTool.VERTEX_PCA:
+            return frames, self.Y[np.searchsorted(self.coded, frames)]
+        out = np.empty((frames.size, self.n_vertices, 3))
         pos = np.searchsorted(self.coded, frames)
         is_coded = (pos < self.coded.size) & (self.coded[np.minimum(pos, self.coded.size - 1)]
                                               == frames) if self.coded.size else \
@@ -409,11 +466,22 @@ def stream_info(data: bytes | bytearray | memoryview) -> dict:
         "name": s.name,
         "keyframe": p.keyframe.name.lower(),
         "decoder": [f.name.lower() for f in DecoderFlags if f and p.decoder & f],
-        "clusters": [
-            {"frames": int(c.frames.size), "key_frame": c.key_frame, "bases": c.k,
-             "bands": int(c.steps.size), "step_min": float(c.steps.min()),
-             "step_max": float(c.steps.max())}
-            for c in s.clusters
-        ],
+        "clusters": [_cluster_info(s, j, c) for j, c in enumerate(s.clusters)],
         "sections": budget,
     }
+
+
+def _cluster_info(s: ParsedStream, j: int, c: ClusterInfo) -> dict:
+    """One cluster of :func:`stream_info`: its tool and what it codes with."""
+    d = {"frames": int(c.frames.size), "key_frame": c.key_frame, "tool": c.tool.name.lower()}
+    if c.tool.spectral:
+        d.update(bases=c.k, bands=int(c.steps.size), step_min=float(c.steps.min()),
+                 step_max=float(c.steps.max()))
+    if c.tool != ClusterTool.PREDICTIVE:
+        mv, _ = s.section(SectionTag.COEFFICIENTS, j)
+        if len(mv):
+            try:
+                d.update(block_header(mv))
+            except FormatError:
+                d.update(rank=None)
+    return d

@@ -54,6 +54,23 @@ class DecoderFlags(IntFlag):
     FRAME_CHOICE = 4  #: CLUSTERS says per frame whether to transfer (else low-pass only)
 
 
+class ClusterTool(IntEnum):
+    """How a cluster's frames are coded (format 1.1, ``TOOLS``). Values are fixed forever."""
+
+    #: spectral coefficients, quantised per band and predicted over time (format 1.0)
+    PREDICTIVE = 0
+    #: spectral coefficient trajectories, a low-rank temporal transform (trajectory PCA)
+    SPECTRAL_PCA = 1
+    #: vertex trajectories, a low-rank temporal transform, weights predicted over the mesh;
+    #: no key-frame, no basis, no transfer
+    VERTEX_PCA = 2
+
+    @property
+    def spectral(self) -> bool:
+        """Whether the cluster has a key-frame and a manifold-harmonic basis."""
+        return self != ClusterTool.VERTEX_PCA
+
+
 class MassKind(IntEnum):
     """Mass matrix of the manifold-harmonic basis. Values are fixed forever."""
 
@@ -65,9 +82,30 @@ _DECODER_DEFINED = int(DecoderFlags.DEFORMATION_TRANSFER | DecoderFlags.REIMPOSE
                        | DecoderFlags.FRAME_CHOICE)
 
 
+#: What an encode without any option aims at: a Karni-Gotsman error of this many percent
+#: (about the paper's operating points; visually indistinguishable in playback).
+DEFAULT_TARGET_KG = 0.5
+#: Default key-frame bits of the PREDICTIVE tool (format 1.0 behaviour).
+DEFAULT_KEYFRAME_BITS = 11
+#: Default coefficient step of the PREDICTIVE tool.
+DEFAULT_COEF_STEP = 5e-5
+#: Default relative step of the trajectory tools (``pca_step``).
+DEFAULT_PCA_STEP = 2e-3
+
+TOOL_NAMES = {"predictive": ClusterTool.PREDICTIVE, "spectral": ClusterTool.SPECTRAL_PCA,
+              "vertex": ClusterTool.VERTEX_PCA}
+
+
 @dataclass
 class EncodeParams:
     """What the encoder may be asked for; every field has a default that works.
+
+    Without a target and without fixed parameters, the encoder aims at
+    :data:`DEFAULT_TARGET_KG`. With a target (``target_kg``, ``target_bpvf`` or
+    ``target_lr``), rate control chooses the tool, clusters, bases, rank, steps and the
+    key-frame precision itself; the fixed parameters given alongside constrain it.
+    Fixed parameters alone (``clusters``, ``bases``, ``coef_step``, ...) without a
+    ``tool`` give the format 1.0 coder (PREDICTIVE) with exactly those settings.
 
     Parameters
     ----------
@@ -77,10 +115,11 @@ class EncodeParams:
         Basis size K per cluster (None: ``min(1000, vertices // 3)``, at least 8).
     keyframe : {"medoid", "average"}
         Key-frame of a cluster: its medoid (default) or the edge-space average.
-    keyframe_bits : int
-        Quantisation bits of the key-frame positions (4..24).
-    coef_step : float
-        Coefficient quantisation step, relative to ``diagonal * sqrt(area)`` of each
+    keyframe_bits : int or None
+        Quantisation bits of the key-frame positions (4..24; None: 11, or rate control's
+        choice).
+    coef_step : float or None
+        PREDICTIVE coefficient step, relative to ``diagonal * sqrt(area)`` of each
         key-frame (coefficients scale as length times the square root of area).
     step_tilt : float
         Growth of the step with frequency band (0: one step for all bands).
@@ -92,13 +131,30 @@ class EncodeParams:
         Reconstruction used by the decoder.
     mass : {"voronoi", "barycentric"}
         Mass matrix of the basis.
+    tool : {"auto", "predictive", "spectral", "vertex"}
+        Coding tool of the clusters: format 1.0's predictive spectral coder, a trajectory
+        PCA of the spectral coefficients (with deformation transfer), or a trajectory
+        PCA of the vertex positions (no basis, no key-frame).
+    rank : int or None
+        Temporal components of the trajectory tools (None: chosen).
+    pca_step : float or None
+        Step of the trajectory tools relative to the bounding-box diagonal (the spectral
+        tool scales it to the same error per vertex).
+    layout : {"auto", "trajectory", "shape"}
+        Matrix layout of the trajectory PCA (see :mod:`spectramesh.coding.trajectory`).
+    align : bool or None
+        Remove each frame's rigid motion first (None: yes, unless rate control finds it
+        does not pay).
+    target_kg, target_bpvf, target_lr : float or None
+        Rate-control targets: the largest KG error (%), the largest size (bits per vertex
+        per frame, whole file) or the largest local-rigidity error LR (1-ring).
     """
 
     clusters: int | None = None
     bases: int | None = None
     keyframe: str = "medoid"
-    keyframe_bits: int = 11
-    coef_step: float = 5e-5
+    keyframe_bits: int | None = None
+    coef_step: float | None = None
     step_tilt: float = 0.0
     rot_bits: int = 16
     trans_step: float = 1e-5
@@ -106,6 +162,26 @@ class EncodeParams:
         default=DecoderFlags.DEFORMATION_TRANSFER | DecoderFlags.REIMPOSE
         | DecoderFlags.FRAME_CHOICE)
     mass: str = "voronoi"
+    tool: str = "auto"
+    rank: int | None = None
+    pca_step: float | None = None
+    layout: str = "auto"
+    align: bool | None = None
+    target_kg: float | None = None
+    target_bpvf: float | None = None
+    target_lr: float | None = None
+
+    @property
+    def targets(self) -> dict:
+        """The rate-control targets that are set, ``{"kg": X, ...}``."""
+        return {k: float(v) for k, v in (("kg", self.target_kg), ("bpvf", self.target_bpvf),
+                                          ("lr", self.target_lr)) if v is not None}
+
+    @property
+    def fixed(self) -> bool:
+        """Whether fixed parameters were given that select format 1.0's coder."""
+        return self.tool == "auto" and not self.targets and any(
+            v is not None for v in (self.clusters, self.bases, self.coef_step))
 
     def check(self) -> None:
         """Raise :class:`UsageError` for a value no encoder can honour."""
@@ -115,10 +191,13 @@ class EncodeParams:
             raise UsageError(f"bases must be >= 1, got {self.bases}")
         if self.keyframe not in ("medoid", "average"):
             raise UsageError(f"keyframe must be 'medoid' or 'average', got {self.keyframe!r}")
-        if not 4 <= int(self.keyframe_bits) <= 24:
+        if self.keyframe_bits is not None and not 4 <= int(self.keyframe_bits) <= 24:
             raise UsageError(f"keyframe_bits must be in 4..24, got {self.keyframe_bits}")
-        for name in ("coef_step", "trans_step"):
-            v = float(getattr(self, name))
+        for name in ("coef_step", "trans_step", "pca_step"):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            v = float(v)
             if not (np.isfinite(v) and v > 0):
                 raise UsageError(f"{name} must be a positive number, got {v}")
         if not (np.isfinite(self.step_tilt) and self.step_tilt >= 0):
@@ -129,6 +208,20 @@ class EncodeParams:
             raise UsageError(f"mass must be 'voronoi' or 'barycentric', got {self.mass!r}")
         if int(self.decoder) & ~_DECODER_DEFINED:
             raise UsageError(f"unknown decoder flags {int(self.decoder):#x}")
+        if self.tool != "auto" and self.tool not in TOOL_NAMES:
+            raise UsageError(f"tool must be 'auto' or one of {sorted(TOOL_NAMES)}, "
+                             f"got {self.tool!r}")
+        if self.layout not in ("auto", "trajectory", "shape"):
+            raise UsageError(f"layout must be 'auto', 'trajectory' or 'shape', "
+                             f"got {self.layout!r}")
+        if self.rank is not None and int(self.rank) < 1:
+            raise UsageError(f"rank must be >= 1, got {self.rank}")
+        for name, v in self.targets.items():
+            if not (np.isfinite(v) and v > 0):
+                raise UsageError(f"target_{name} must be a positive number, got {v}")
+        if len(self.targets) > 1:
+            raise UsageError(f"give one target, not {len(self.targets)} "
+                             f"({', '.join('target_' + k for k in self.targets)})")
 
 
 def default_clusters(n_frames: int) -> int:
@@ -273,6 +366,8 @@ class ClusterInfo:
     #: (n_coded,) bool: transfer the key-frame's details onto this coded frame (else its
     #: low-frequency pose is the output); None when the stream has no per-frame choice.
     transfer: np.ndarray | None = None
+    #: the coding tool (``TOOLS``; PREDICTIVE in format 1.0 streams)
+    tool: ClusterTool = ClusterTool.PREDICTIVE
 
     @property
     def coded_frames(self) -> np.ndarray:
@@ -296,6 +391,55 @@ def write_clusters(labels: np.ndarray, clusters: list[ClusterInfo]) -> bytes:
         if c.transfer is not None:
             w.raw(np.packbits(np.asarray(c.transfer, dtype=bool)).tobytes())
     return w.getvalue()
+
+
+def write_tools(clusters: list[ClusterInfo]) -> bytes:
+    """Return the TOOLS payload (format 1.1): the cluster count, then a u8 tool each."""
+    w = ByteWriter().varint(len(clusters))
+    w.raw(bytes(int(c.tool) for c in clusters))
+    return w.getvalue()
+
+
+def read_tools(data, n_clusters: int, offset: int = 0) -> list[ClusterTool]:
+    """Parse a TOOLS payload written for ``n_clusters`` clusters."""
+    r = ByteReader(data, section="TOOLS", base_offset=offset)
+    at = r.pos
+    J = r.varint("cluster count", max_value=MAX_CLUSTERS)
+    if J != n_clusters:
+        raise r.corrupt(f"{J} tools for {n_clusters} clusters", at=at)
+    at = r.pos
+    raw = np.frombuffer(r.raw(J, "cluster tools"), dtype=np.uint8)
+    out = []
+    for j, v in enumerate(raw.tolist()):
+        try:
+            out.append(ClusterTool(v))
+        except ValueError:
+            raise r.corrupt(f"cluster {j}: unknown tool {v}", at=at + j) from None
+    r.expect_end("TOOLS")
+    return out
+
+
+def with_tools(clusters: list[ClusterInfo], tools: list[ClusterTool], n_vertices: int,
+               offset: int | None = None) -> list[ClusterInfo]:
+    """Return the clusters with their tools, checking what each tool requires.
+
+    A ``VERTEX_PCA`` cluster has no key frame and codes in the vertex domain: its entry
+    must say ``k = V`` with one band.
+    """
+    from dataclasses import replace
+
+    out = []
+    for j, (c, tool) in enumerate(zip(clusters, tools, strict=True)):
+        if tool == ClusterTool.VERTEX_PCA and (c.key_frame >= 0 or c.k != n_vertices
+                                               or c.steps.size != 1):
+            raise CorruptStreamError(
+                f"cluster {j}: a vertex-domain cluster needs no key frame, k = {n_vertices} "
+                f"and one band", section="CLUSTERS", offset=offset)
+        if tool == ClusterTool.VERTEX_PCA and c.transfer is not None and c.transfer.any():
+            raise CorruptStreamError(f"cluster {j}: a vertex-domain cluster has no transfer",
+                                     section="CLUSTERS", offset=offset)
+        out.append(replace(c, tool=tool))
+    return out
 
 
 def read_clusters(data, n_frames: int, n_vertices: int, offset: int = 0, *,

@@ -1,0 +1,523 @@
+"""Rate control: the plan that gives the smallest stream at the quality asked for.
+
+A target is one of: the largest Karni-Gotsman error (``kg``, %), the largest size
+(``bpvf``, whole file) or the largest local-rigidity error (``lr``). The encoder has two
+families of tools (:class:`~spectramesh.codec.params.ClusterTool`):
+
+- the vertex-domain trajectory PCA: no basis and no key-frame; a closed-loop evaluation
+  of one step is one truncated factorisation reused, a quantisation and an entropy
+  estimate (tens of milliseconds to a second);
+- the spectral tools (trajectory PCA of the manifold-harmonic coefficients, with
+  deformation transfer): a basis per cluster (seconds, computed once per candidate
+  structure), then per step a quantisation, a reconstruction and a transfer of every frame.
+
+The search is a few closed-loop evaluations per candidate, not a grid. For a candidate
+structure (tool, clusters, bases, key-frame precision, alignment) the step is found by a
+secant search in log-log space from a model start: the error of the quantised factors is
+about ``sqrt(rows * rank / 12) * step`` (each weight's error moves one unit-norm
+temporal column), which gives the first step, and each evaluation corrects the slope.
+The rank follows the step (:func:`~spectramesh.codec.encoder.rank_for_step`: components
+below the quantisation noise do not pay), scaled by a factor the search also tries.
+Candidates that cannot reach the target (a spectral basis whose transfer error floor is
+above it) are dropped as soon as that shows. Of the candidates that reach the target
+the smallest stream wins (for a size target: the smallest error).
+
+The measured qualities are computed exactly as the decoder will produce the frames
+(aligned space; a rigid motion changes neither KG nor LR).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..cluster import keyframes as choose_keyframes
+from ..cluster import kmedoids
+from ..coding.coefficients import default_bands, default_steps
+from ..coding.keyframes import encode_keyframes
+from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
+from ..errors import InputError
+from ..transfer import DeformationTransfer
+from .encoder import (
+    Plan,
+    Prepared,
+    _basis_of,
+    _pca_layout,
+    assemble_stream,
+    rank_for_step,
+    spectral_scale,
+)
+from .params import (
+    DEFAULT_TARGET_KG,
+    TOOL_NAMES,
+    ClusterInfo,
+    ClusterTool,
+    DecoderFlags,
+    EncodeParams,
+    default_bases,
+    default_clusters,
+)
+
+#: Acceptance window of a target, as fractions of it (issue 9: KG in [0.85 X, X], size
+#: in [0.9 Y, Y]); the search aims at the middle.
+WINDOW = {"kg": (0.86, 1.0), "lr": (0.86, 1.0), "bpvf": (0.91, 1.0)}
+#: Closed-loop evaluations of one step search.
+MAX_EVALS = 7
+
+
+@dataclass
+class Point:
+    """One closed-loop evaluation."""
+
+    step: float
+    factor: float
+    bytes: int
+    kg: float
+    lr: float | None = None
+    build: object = None  # () -> (stream bytes, plan)
+    ranks: tuple = ()  # the rank of each cluster
+
+    def metric(self, kind: str, fv: int) -> float:
+        if kind == "kg":
+            return self.kg
+        if kind == "lr":
+            return float(self.lr)
+        return 8.0 * self.bytes / fv
+
+
+@dataclass
+class Outcome:
+    """The best point of a candidate, and what it cost to find."""
+
+    name: str
+    point: Point | None
+    evals: int
+    seconds: float
+    tried: list = field(default_factory=list)
+
+
+def _kg_denominator(X: np.ndarray) -> float:
+    """``||X - E(X)||_F`` with E(X) each frame's centroid (the KG denominator)."""
+    return float(np.linalg.norm(X - X.mean(axis=1, keepdims=True))) or 1.0
+
+
+class _Candidate:
+    """A structure whose step rate control searches; subclasses evaluate one step."""
+
+    name = ""
+
+    def __init__(self, prep: Prepared, p: EncodeParams, need_lr: bool):
+        self.prep, self.p, self.need_lr = prep, p, need_lr
+        self.denom = _kg_denominator(prep.X)
+
+    def quality(self, Y: np.ndarray, Y_hat: np.ndarray) -> tuple[float, float | None]:
+        kg = 100.0 * float(np.linalg.norm(Y - Y_hat)) / self.denom
+        lr = None
+        if self.need_lr:
+            from ..metrics import lr_error
+
+            lr = float(lr_error(Y, Y_hat, self.prep.F))
+        return kg, lr
+
+    def start_step(self, kind: str, target: float) -> float:
+        """A model guess of the relative step that meets the target."""
+        n, nf = self.prep.n_vertices, self.prep.n_frames
+        if kind == "kg":
+            err = target / 100.0 * self.denom
+            # each weight's error moves one unit-norm column: rows * rank * q^2 / 12,
+            # with a rank of about a tenth of the frames
+            rank = max(4, min(64, nf // 4))
+            return float(err * np.sqrt(12.0 / (n * rank)) / self.prep.diag)
+        return 2e-3
+
+
+class VertexCandidate(_Candidate):
+    """Trajectory PCA of the vertex positions, one cluster."""
+
+    def __init__(self, prep: Prepared, p: EncodeParams, need_lr: bool, align: bool,
+                 layout: Layout):
+        super().__init__(prep, p, need_lr)
+        self.align, self.layout = align, layout
+        self.name = f"vertex {'aligned' if align else 'unaligned'} {layout.name.lower()}"
+        self.motion_bytes, _, _, self.Y = prep.motion(p, align)
+        Y = self.Y
+        self.Z = np.ascontiguousarray(Y.transpose(1, 2, 0))
+        n, nf = prep.n_vertices, prep.n_frames
+        self.shape = BlockShape(n, nf, SpatialCoder.MESH, traversal=prep.traversal, mean=True)
+        self.svd = svd_layout(self.Z - self.Z.mean(axis=0, keepdims=True), layout)
+        plan = self.plan(1e-3, None)
+        self.overhead = len(self._stream(plan, b""))
+
+    def max_ranks(self) -> tuple:
+        return (self.shape.max_rank(self.layout),)
+
+    def plan(self, step: float, rank: int | None) -> Plan:
+        return Plan(ClusterTool.VERTEX_PCA, 1, None, float(step), rank, self.layout,
+                    align=self.align)
+
+    def _infos(self, plan: Plan) -> list[ClusterInfo]:
+        n, nf = self.prep.n_vertices, self.prep.n_frames
+        mask = np.zeros(nf, dtype=bool) if self.p.decoder & DecoderFlags.FRAME_CHOICE \
+            else None
+        return [ClusterInfo(np.arange(nf, dtype=np.int64), -1, n, n,
+                            np.array([0, n], dtype=np.int64),
+                            np.array([plan.step * self.prep.diag]), mask,
+                            ClusterTool.VERTEX_PCA)]
+
+    def _stream(self, plan: Plan, payload: bytes) -> bytes:
+        return assemble_stream(self.prep, self.p, plan, self.motion_bytes, self.Y,
+                               np.zeros(self.prep.n_frames, dtype=np.int64), b"",
+                               self._infos(plan), [payload])
+
+    def evaluate(self, step: float, factor: float = 1.0, ranks=None) -> Point:
+        q = step * self.prep.diag
+        s = self.svd[0]
+        r = rank_for_step(s, q * factor, self.Z.size) if ranks is None else int(ranks[0])
+        blk = encode_block(self.Z, self.shape, rank=r, step=q, weight_steps=[q],
+                           layout=self.layout, svd=self.svd)
+        Y_hat = blk.Z_hat.transpose(2, 0, 1)
+        kg, lr = self.quality(self.Y, Y_hat)
+        plan = self.plan(step, r)
+        return Point(step, factor, self.overhead + len(blk.data), kg, lr,
+                     build=lambda: (self._stream(plan, blk.data), plan), ranks=(r,))
+
+
+class SpectralCandidate(_Candidate):
+    """Trajectory PCA of the spectral coefficients of J clusters, with transfer."""
+
+    def __init__(self, prep: Prepared, p: EncodeParams, need_lr: bool, align: bool,
+                 clusters: int, bases: int, keyframe_bits: int, layout: Layout):
+        super().__init__(prep, p, need_lr)
+        self.align, self.layout, self.bits = align, layout, int(keyframe_bits)
+        self.motion_bytes, _, _, self.Y = prep.motion(p, align)
+        Y, F = self.Y, prep.F
+        self.clustering = kmedoids(Y, max(1, int(clusters)))
+        J = len(self.clustering.medoids)
+        self.bases = int(bases)
+        self.name = f"spectral J={J} K={bases} bits={self.bits} {layout.name.lower()}"
+        keys = choose_keyframes(Y, F, self.clustering, method=p.keyframe)
+        self.key_bytes, K_hat = encode_keyframes(keys, F, bits=self.bits)
+        self.states = []
+        flags = DecoderFlags(p.decoder)
+        for j in range(J):
+            frames = np.asarray(self.clustering.members[j], dtype=np.int64)
+            key = int(self.clustering.medoids[j]) if p.keyframe == "medoid" else -1
+            coded = frames[frames != key]
+            K = K_hat[j]
+            basis = _basis_of(K, F, self.bases, p.mass)
+            C_key = basis.project(K)
+            st = {"frames": frames, "key": key, "coded": coded, "K": K, "basis": basis,
+                  "C_key": C_key, "bands": default_bands(basis.k),
+                  "scale": spectral_scale(K, F)}
+            if coded.size:
+                C = basis.project(Y[coded])
+                Z = np.ascontiguousarray((C - C_key).transpose(1, 2, 0))
+                st.update(Z=Z, svd=svd_layout(Z, layout),
+                          shape=BlockShape(basis.k, coded.size, SpatialCoder.BANDS,
+                                           bands=st["bands"]))
+                if flags & DecoderFlags.DEFORMATION_TRANSFER:
+                    st["dt"] = DeformationTransfer(K, F, basis.reconstruct(C_key))
+            self.states.append(st)
+        plan = self.plan(1e-3)
+        empty = [self._info(st, plan.step, np.zeros(st["coded"].size, bool))
+                 for st in self.states]
+        self.overhead = len(self._stream(plan, empty, [b""] * J))
+
+    def max_ranks(self) -> tuple:
+        return tuple(st["shape"].max_rank(self.layout) if "shape" in st else 0
+                     for st in self.states)
+
+    def plan(self, step: float) -> Plan:
+        return Plan(ClusterTool.SPECTRAL_PCA, len(self.states), self.bases, float(step),
+                    None, self.layout, self.bits, self.align)
+
+    def _info(self, st, step: float, transfer) -> ClusterInfo:
+        basis = st["basis"]
+        steps = default_steps(step * st["scale"], st["bands"], tilt=self.p.step_tilt)
+        flags = DecoderFlags(self.p.decoder)
+        if not (flags & DecoderFlags.FRAME_CHOICE and flags & DecoderFlags.DEFORMATION_TRANSFER):
+            transfer = None
+        return ClusterInfo(st["frames"], st["key"], min(self.bases, basis.k), basis.k,
+                           st["bands"], steps, transfer, ClusterTool.SPECTRAL_PCA)
+
+    def _stream(self, plan: Plan, infos, payloads) -> bytes:
+        return assemble_stream(self.prep, self.p, plan, self.motion_bytes, self.Y,
+                               self.clustering.labels, self.key_bytes, infos, payloads)
+
+    def evaluate(self, step: float, factor: float = 1.0, ranks=None) -> Point:
+        flags = DecoderFlags(self.p.decoder)
+        Y_hat = np.empty_like(self.Y)
+        infos, payloads, ranks_out, size = [], [], [], self.overhead
+        for j, st in enumerate(self.states):
+            basis = st["basis"]
+            if st["key"] >= 0:
+                Y_hat[st["key"]] = st["K"]
+            transfer = np.zeros(st["coded"].size, dtype=bool)
+            if not st["coded"].size:
+                infos.append(self._info(st, step, transfer))
+                payloads.append(b"")
+                continue
+            q = step * st["scale"]
+            steps = default_steps(q, st["bands"], tilt=self.p.step_tilt)
+            r = rank_for_step(st["svd"][0], q * factor, st["Z"].size) if ranks is None \
+                else int(ranks[j])
+            blk = encode_block(st["Z"], st["shape"], rank=r, step=q, weight_steps=steps,
+                               layout=self.layout, svd=st["svd"])
+            C_hat = st["C_key"] + blk.Z_hat.transpose(2, 0, 1)
+            P = basis.reconstruct(C_hat)
+            out = P
+            if "dt" in st:
+                re = (basis.U, basis.M, C_hat) if flags & DecoderFlags.REIMPOSE else None
+                T = st["dt"].transfer(P, reimpose=re)
+                Yc = self.Y[st["coded"]]
+                if flags & DecoderFlags.FRAME_CHOICE:
+                    transfer = ((T - Yc) ** 2).sum(axis=(1, 2)) < ((P - Yc) ** 2).sum(axis=(1, 2))
+                    out = np.where(transfer[:, None, None], T, P)
+                else:
+                    out = T
+            Y_hat[st["coded"]] = out
+            infos.append(self._info(st, step, transfer))
+            payloads.append(blk.data)
+            ranks_out.append(r)
+            size += len(blk.data)
+        kg, lr = self.quality(self.Y, Y_hat)
+        plan = Plan(ClusterTool.SPECTRAL_PCA, len(self.states), self.bases, float(step),
+                    max(ranks_out) if ranks_out else None, self.layout, self.bits, self.align)
+        return Point(step, factor, size, kg, lr,
+                     build=lambda: (self._stream(plan, infos, payloads), plan),
+                     ranks=tuple(ranks_out))
+
+
+def _aim(kind: str, target: float) -> float:
+    lo, hi = WINDOW[kind]
+    return target * 0.5 * (lo + hi)
+
+
+def _ok(kind: str, m: float, target: float) -> bool:
+    return m <= target * WINDOW[kind][1]
+
+
+def _in_window(kind: str, m: float, target: float) -> bool:
+    lo, hi = WINDOW[kind]
+    return target * lo <= m <= target * hi
+
+
+def _better(kind: str, a: Point, b: Point | None, fv: int) -> bool:
+    """Whether feasible point ``a`` beats ``b``: fewer bytes (quality targets) or a
+    smaller error (size target)."""
+    if b is None:
+        return True
+    if kind == "bpvf":
+        return a.kg < b.kg
+    return a.bytes < b.bytes
+
+
+#: Typical d log(metric) / d log(step): the start of the secant search.
+_SLOPE = {"kg": 0.9, "lr": 1.8, "bpvf": -0.4}
+
+
+def search_step(cand: _Candidate, kind: str, target: float, fv: int, *,
+                factor: float = 1.0, start: float | None = None, ranks=None,
+                max_evals: int = MAX_EVALS, near: float = 0.0) -> tuple[Point | None, list[Point]]:
+    """Find the step of ``cand`` that meets ``target``: secant search in log-log space.
+
+    With ``ranks`` None the rank follows the step (the rank rule, scaled by ``factor``);
+    the metric then jumps where a component drops out, so the search stops once within
+    ``near`` (relative, in log) of the aim and the caller fixes the ranks to land. With
+    ``ranks`` given the metric is smooth in the step.
+
+    Returns the best feasible point (or None) and every point evaluated.
+    """
+    sign = -1.0 if kind == "bpvf" else 1.0
+    slope = _SLOPE[kind]
+    q = cand.start_step(kind, target) if start is None else float(start)
+    pts: list[Point] = []
+    best = None
+    aim = np.log(_aim(kind, target))
+    for _ in range(max_evals):
+        pt = cand.evaluate(q, factor, ranks)
+        pts.append(pt)
+        m = pt.metric(kind, fv)
+        if _ok(kind, m, target) and _better(kind, pt, best, fv):
+            best = pt
+        gap = aim - np.log(max(m, 1e-300))
+        if _in_window(kind, m, target) or abs(gap) <= near:
+            break
+        if len(pts) >= 2:
+            a, b = pts[-2], pts[-1]
+            da = np.log(b.metric(kind, fv)) - np.log(a.metric(kind, fv))
+            dq = np.log(b.step) - np.log(a.step)
+            if abs(dq) > 1e-9 and da * sign > 0.05 * abs(dq):
+                slope = float(np.clip(da / dq, -4.0, 4.0))
+            elif kind != "bpvf" and m > target * 1.02 and b.step < a.step:
+                break  # the error no longer falls with the step: a floor above the target
+        q = float(q * np.exp(np.clip(gap / slope, -np.log(8.0), np.log(8.0))))
+    return best, pts
+
+
+#: The rank rule's step factor in the first phase: the rule keeps the components above
+#: the quantisation noise, but the best trade-off keeps more (measured on cesium_man and
+#: chicken_crossing: 1.3-2x the rule's rank at the same size halves the error).
+RANK_RULE_FACTOR = 0.3
+#: Rank scales tried in the second phase, each way from the first, while they improve.
+RANK_GROWTH = 1.4
+
+
+def land(cand: _Candidate, kind: str, target: float, fv: int, *,
+         start: float | None = None) -> tuple[Point | None, list[Point]]:
+    """Search the step with the rank rule, then, with the ranks fixed (the metric is then
+    smooth in the step), search the rank scale while it improves; return the best
+    feasible point and every point evaluated."""
+    pt, tried = search_step(cand, kind, target, fv, start=start, max_evals=5, near=0.2,
+                            factor=RANK_RULE_FACTOR)
+    if not tried:
+        return None, tried
+    aim = np.log(_aim(kind, target))
+    seed = min(tried, key=lambda x: abs(np.log(max(x.metric(kind, fv), 1e-300)) - aim))
+    if kind != "bpvf" and seed.metric(kind, fv) > 2.0 * target and seed.step <= min(
+            x.step for x in tried):
+        return pt, tried  # a floor far above the target: give up on this candidate
+    best = pt
+    top = cand.max_ranks()
+
+    def at(scale, q0):
+        ranks = tuple(min(t, max(1, int(round(r * scale)))) if r else 0
+                      for r, t in zip(seed.ranks, top, strict=True))
+        q, pts = search_step(cand, kind, target, fv, start=q0, ranks=ranks, max_evals=4)
+        tried.extend(pts)
+        return q, ranks
+
+    base, base_ranks = at(1.0, seed.step)
+    if base is not None and _better(kind, base, best, fv):
+        best = base
+    for direction in (RANK_GROWTH, 1.0 / RANK_GROWTH):
+        scale, prev, prev_ranks = 1.0, base, base_ranks
+        while True:
+            scale *= direction
+            q0 = prev.step if prev is not None else seed.step
+            cur, ranks = at(scale, q0)
+            if ranks == prev_ranks or cur is None or prev is None or not _better(
+                    kind, cur, prev, fv):
+                if cur is not None and _better(kind, cur, best, fv):
+                    best = cur
+                break
+            if _better(kind, cur, best, fv):
+                best = cur
+            prev, prev_ranks = cur, ranks
+        if best is not base and direction > 1:
+            break  # more components paid: no need to try fewer
+    return best, tried
+
+
+def _spectral_bits(step: float, prep: Prepared) -> int:
+    """Key-frame bits whose grid step is about the trajectory step (the key-frame's
+    error is the transferred detail's: finer does not pay, coarser dominates)."""
+    extent = float(np.ptp(prep.X[0], axis=0).max()) or 1.0
+    q = max(step, 1e-9) * prep.diag
+    return int(np.clip(np.ceil(np.log2(extent / q + 1.0)) + 1, 6, 16))
+
+
+def candidates(prep: Prepared, p: EncodeParams, kind: str, target: float):
+    """Yield candidate builders, cheapest and most promising first (lazily: a spectral
+    candidate computes its bases only when it is reached)."""
+    need_lr = kind == "lr"
+    tools = [TOOL_NAMES[p.tool]] if p.tool != "auto" else [ClusterTool.VERTEX_PCA,
+                                                            ClusterTool.SPECTRAL_PCA]
+    aligns = [bool(p.align)] if p.align is not None else [True, False]
+    nf, n = prep.n_frames, prep.n_vertices
+    for tool in tools:
+        if tool == ClusterTool.VERTEX_PCA:
+            lay = _pca_layout(p.layout, tool)
+            for al in aligns:
+                yield lambda al=al, lay=lay: VertexCandidate(prep, p, need_lr, al, lay)
+        elif tool == ClusterTool.SPECTRAL_PCA:
+            K = default_bases(n) if p.bases is None else int(p.bases)
+            Js = [int(p.clusters)] if p.clusters is not None else sorted(
+                {1, min(nf, max(2, default_clusters(nf) // 2))})
+            lay = _pca_layout(p.layout, tool)
+            for J in Js:
+                yield ("spectral", J, K, lay)
+
+
+def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
+                progress: bool = False):
+    """Return ``(stream bytes, plan, report)`` for ``p``'s target (or the default one)."""
+    t0 = time.perf_counter()
+    targets = p.targets or {"kg": DEFAULT_TARGET_KG}
+    (kind, target), = targets.items()
+    if p.tool == "predictive":
+        raise InputError("rate control chooses among the trajectory tools; the predictive "
+                         "tool takes fixed parameters (clusters, bases, coef_step)")
+    fv = prep.n_frames * prep.n_vertices
+    outcomes: list[Outcome] = []
+    best: Point | None = None
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(desc="rate control", leave=False, unit="candidate")
+    vertex_best_step = None
+    closest: Point | None = None
+    for c in candidates(prep, p, kind, target):
+        t = time.perf_counter()
+        if isinstance(c, tuple):
+            _, J, K, lay = c
+            # the vertex tool's step is a good start: the tools share the step's meaning
+            start = vertex_best_step
+            if p.keyframe_bits is not None:
+                bits = int(p.keyframe_bits)
+            else:
+                guess = start if start is not None else _Candidate(prep, p, False).start_step(
+                    kind, target)
+                bits = _spectral_bits(guess, prep)
+            try:
+                cand = SpectralCandidate(prep, p, kind == "lr", p.align is not False, J, K,
+                                         bits, lay)
+            except InputError:
+                continue
+        else:
+            cand = c()
+            start = None
+        pt, tried = land(cand, kind, target, fv, start=start)
+        for x in tried:
+            gap = abs(np.log(x.metric(kind, fv) / target))
+            if closest is None or gap < abs(np.log(closest.metric(kind, fv) / target)):
+                closest = x
+        outcomes.append(Outcome(cand.name, pt, len(tried), time.perf_counter() - t,
+                                [(x.step, x.factor, x.bytes, x.kg, x.lr) for x in tried]))
+        if pt is not None and isinstance(cand, VertexCandidate) and (
+                vertex_best_step is None or _better(kind, pt, best, fv)):
+            vertex_best_step = pt.step
+        if pt is not None and _better(kind, pt, best, fv):
+            best = pt
+        if bar:
+            bar.update()
+    if bar:
+        bar.close()
+    missed = best is None
+    if missed:
+        if closest is None:
+            raise InputError(f"no plan can be coded for this animation (tried: "
+                             f"{', '.join(o.name for o in outcomes) or 'none'})")
+        import warnings
+
+        warnings.warn(f"no plan reaches {kind} <= {target:g}; the closest reached "
+                      f"{closest.metric(kind, fv):.4g}", stacklevel=3)
+        best = closest
+    data, plan = best.build()
+    report = {
+        "target": {kind: target},
+        "target_met": not missed,
+        "reached": {"kg": best.kg, "bpvf": 8.0 * len(data) / fv,
+                    **({"lr": best.lr} if best.lr is not None else {})},
+        "rate_control": {"candidates": [
+            {"name": o.name, "evals": o.evals, "seconds": round(o.seconds, 3),
+             "bytes": None if o.point is None else o.point.bytes,
+             "kg": None if o.point is None else o.point.kg} for o in outcomes],
+            "seconds": time.perf_counter() - t0},
+        "clusters": plan.clusters,
+        "bases": plan.bases,
+    }
+    return data, plan, report
