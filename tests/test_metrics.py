@@ -14,6 +14,7 @@ from spectramesh.metrics import (
     bbox_diagonal,
     bpvf,
     kg_error,
+    kg_per_frame,
     lr_energy,
     lr_error,
     lr_per_frame,
@@ -25,6 +26,7 @@ from spectramesh.metrics import (
     rms_bbox,
     sted,
     sted_parts,
+    sted_per_frame,
 )
 
 
@@ -67,6 +69,19 @@ def test_kg_unchanged_when_both_scaled_or_moved(anim):
     ref = kg_error(A, B)
     assert kg_error(7.5 * A, 7.5 * B) == pytest.approx(ref, rel=1e-12)
     assert kg_error(A + 100.0, B + 100.0) == pytest.approx(ref, rel=1e-9)
+
+
+def test_kg_per_frame_is_each_frame_alone(anim):
+    A = anim.vertices
+    B = noisy(A, 1e-2)
+    per = kg_per_frame(A, B)
+    assert per.shape == (A.shape[0],)
+    for f in (0, 3):
+        assert per[f] == pytest.approx(kg_error(A[f:f + 1], B[f:f + 1]), rel=1e-12)
+    assert np.all(kg_per_frame(A, A.copy()) == 0.0)
+    P = A.copy()
+    P[2] = 1.0  # a frame that is one point has no KG
+    assert np.isnan(kg_per_frame(P, P + 0.1)[2])
 
 
 def test_kg_uses_per_frame_centroid():
@@ -335,6 +350,25 @@ def test_sted_input_errors(anim):
         sted(anim, A, tau=-1.0)
     one = A[:1]
     assert sted_parts(one, one + 0.0, anim.faces).temporal == 0.0
+
+
+def test_sted_per_frame_parts_and_locality(anim):
+    A = anim.vertices
+    B = A.copy()
+    B[3] = noisy(A[3:4], 1e-2)[0]  # only frame 3 damaged
+    per = sted_per_frame(anim, B)
+    assert per.shape == (A.shape[0],)
+    # Frame 3 has spatial error and a wrong temporal edge from 2; frame 4 only the
+    # temporal edge from 3; the others none.
+    assert per[3] > per[4] > 0
+    np.testing.assert_array_equal(per[[0, 1, 2, 5]], 0.0)
+    # Frame by frame, each value is the STED of that frame's parts with the sequence's tau.
+    p = sted_parts(anim, B)
+    one = sted_parts(A[3:4], B[3:4], anim.faces, tau=p.tau)
+    assert per[3] >= one.spatial
+    assert sted_per_frame(anim, B, c=0.0)[3] == pytest.approx(one.spatial, rel=1e-12)
+    # The spatial means over frames are those of sted_parts (every frame has all vertices).
+    assert sted_per_frame(anim, B, c=0.0).mean() == pytest.approx(p.spatial, rel=1e-12)
 
 
 # ----------------------------------------------------------------------- real data

@@ -87,10 +87,12 @@ def neighbourhood_edges(F: np.ndarray, n: int, w: int) -> tuple[np.ndarray, sp.c
     return edges, P
 
 
-def _spatial(Xa, Xb, edges, P) -> float:
+def _spatial(Xa, Xb, edges, P) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame ``(F,)``: the sum of the local deviations over vertices, and their count."""
     nf = Xa.shape[0]
     m = edges.shape[0]
-    total, count = 0.0, 0
+    total = np.zeros(nf)
+    count = np.zeros(nf, dtype=np.int64)
     step = max(1, _BLOCK_EDGE_FRAMES // max(3 * m, 1))
     for f0 in range(0, nf, step):
         sl = slice(f0, min(nf, f0 + step))
@@ -110,19 +112,49 @@ def _spatial(Xa, Xb, edges, P) -> float:
         ok = sw > 0
         mean = np.divide(s1, sw, out=np.zeros_like(sw), where=ok)
         var = np.divide(s2, sw, out=np.zeros_like(sw), where=ok) - mean * mean
-        total += float(np.sqrt(np.clip(var, 0.0, None))[ok].sum())
-        count += int(ok.sum())
-    return total / count if count else 0.0
+        total[sl] = np.where(ok, np.sqrt(np.clip(var, 0.0, None)), 0.0).sum(axis=0)
+        count[sl] = ok.sum(axis=0)
+    return total, count
 
 
-def _temporal(Xa, Xb, dt: int, tau: float) -> float:
+def _temporal(Xa, Xb, dt: int, tau: float) -> np.ndarray:
+    """``(F - dt,)``: the mean relative difference of the temporal edges ending at each
+    frame ``dt..F-1``."""
     if Xa.shape[0] <= dt:
-        return 0.0
+        return np.zeros(0)
     da = np.linalg.norm(Xa[dt:] - Xa[:-dt], axis=2)
     db = np.linalg.norm(Xb[dt:] - Xb[:-dt], axis=2)
     la = np.sqrt(da * da + tau * tau)
     lb = np.sqrt(db * db + tau * tau)
-    return float(np.mean(np.abs(lb - la) / la))
+    return np.mean(np.abs(lb - la) / la, axis=1)
+
+
+def _sted_frames(A, B, faces, w, dt, c, tau):
+    """Check the parameters; return per-frame spatial sums and counts, the temporal means
+    and the parameters ``(w, dt, c, tau)`` actually used."""
+    Xa, Xb = pair_of(A, B)
+    F = faces_of(A, B, faces, Xa.shape[1])
+    if int(w) != w or w < 1:
+        raise InputError(f"w must be a positive number of hops, got {w!r}")
+    if int(dt) != dt or dt < 1:
+        raise InputError(f"dt must be a positive number of frames, got {dt!r}")
+    if not np.isfinite(c) or c < 0:
+        raise InputError(f"c must be a non-negative weight, got {c!r}")
+    w, dt = int(w), int(dt)
+    if tau is None:
+        tau = 0.0
+        if Xa.shape[0] > dt:
+            tau = float(np.linalg.norm(Xa[dt:] - Xa[:-dt], axis=2).mean())
+        if tau == 0.0:
+            tau = 1e-3 * bbox_diagonal(Xa)
+        if tau == 0.0:
+            raise InputError("STED undefined: the original is a single point")
+    elif not np.isfinite(tau) or tau <= 0:
+        raise InputError(f"tau must be a positive length, got {tau!r}")
+    edges, P = neighbourhood_edges(F, Xa.shape[1], w)
+    total, count = _spatial(Xa, Xb, edges, P)
+    temporal = _temporal(Xa, Xb, dt, float(tau))
+    return total, count, temporal, (w, dt, float(c), float(tau))
 
 
 def sted_parts(
@@ -153,29 +185,31 @@ def sted_parts(
     StedParts
         ``sted``, ``spatial``, ``temporal`` (all unitless), and the parameters used.
     """
-    Xa, Xb = pair_of(A, B)
-    F = faces_of(A, B, faces, Xa.shape[1])
-    if int(w) != w or w < 1:
-        raise InputError(f"w must be a positive number of hops, got {w!r}")
-    if int(dt) != dt or dt < 1:
-        raise InputError(f"dt must be a positive number of frames, got {dt!r}")
-    if not np.isfinite(c) or c < 0:
-        raise InputError(f"c must be a non-negative weight, got {c!r}")
-    w, dt = int(w), int(dt)
-    if tau is None:
-        tau = 0.0
-        if Xa.shape[0] > dt:
-            tau = float(np.linalg.norm(Xa[dt:] - Xa[:-dt], axis=2).mean())
-        if tau == 0.0:
-            tau = 1e-3 * bbox_diagonal(Xa)
-        if tau == 0.0:
-            raise InputError("STED undefined: the original is a single point")
-    elif not np.isfinite(tau) or tau <= 0:
-        raise InputError(f"tau must be a positive length, got {tau!r}")
-    edges, P = neighbourhood_edges(F, Xa.shape[1], w)
-    s = _spatial(Xa, Xb, edges, P)
-    t = _temporal(Xa, Xb, dt, float(tau))
-    return StedParts(float(np.hypot(s, c * t)), s, t, w, dt, float(c), float(tau))
+    total, count, temporal, (w, dt, c, tau) = _sted_frames(A, B, faces, w, dt, c, tau)
+    n = int(count.sum())
+    s = float(total.sum() / n) if n else 0.0
+    t = float(temporal.mean()) if temporal.size else 0.0
+    return StedParts(float(np.hypot(s, c * t)), s, t, w, dt, c, tau)
+
+
+def sted_per_frame(
+    A, B, faces=None, *, w: int = 7, dt: int = 1, c: float = 0.3, tau: float | None = None
+) -> np.ndarray:
+    """Return ``(F,) float64``: STED of each frame, ``sqrt(s_f^2 + c^2 t_f^2)``.
+
+    ``s_f`` is the mean local deviation over the vertices of frame ``f``, ``t_f`` the mean
+    over the temporal edges that end at frame ``f`` (from ``f - dt``); the first ``dt``
+    frames have none, and their value is ``s_f`` alone. ``tau`` is the sequence's (as in
+    :func:`sted_parts`), so the values are comparable along the sequence. For plots: the
+    sequence's STED combines the means over all frames, not the mean of these.
+
+    Parameters are those of :func:`sted_parts`.
+    """
+    total, count, temporal, (_, dt, c, _) = _sted_frames(A, B, faces, w, dt, c, tau)
+    s = np.divide(total, count, out=np.zeros_like(total), where=count > 0)
+    t = np.zeros_like(s)
+    t[dt:] = temporal
+    return np.hypot(s, c * t)
 
 
 def sted(
