@@ -16,7 +16,9 @@ from spectramesh.metrics import (
     kg_error,
     kg_per_frame,
     lr_energy,
+    lr_energy_and_reference,
     lr_error,
+    lr_errors,
     lr_per_frame,
     lr_per_vertex,
     lr_rel,
@@ -25,6 +27,7 @@ from spectramesh.metrics import (
     per_vertex_error,
     rms_bbox,
     sted,
+    sted_frames,
     sted_parts,
     sted_per_frame,
 )
@@ -369,6 +372,25 @@ def test_sted_per_frame_parts_and_locality(anim):
     assert sted_per_frame(anim, B, c=0.0)[3] == pytest.approx(one.spatial, rel=1e-12)
     # The spatial means over frames are those of sted_parts (every frame has all vertices).
     assert sted_per_frame(anim, B, c=0.0).mean() == pytest.approx(p.spatial, rel=1e-12)
+
+
+def test_sted_frames_is_sted_parts_and_per_frame(anim):
+    B = noisy(anim.vertices, 1e-2)
+    fr = sted_frames(anim, B, w=3)
+    assert fr.parts() == sted_parts(anim, B, w=3)
+    np.testing.assert_array_equal(fr.per_frame, sted_per_frame(anim, B, w=3))
+    assert fr.temporal[0] == 0.0 and fr.spatial_count.sum() == B.shape[0] * B.shape[1]
+
+
+def test_lr_energy_and_reference_give_lr_and_lr_rel(anim):
+    B = noisy(anim.vertices, 1e-2)
+    energy, ref = lr_energy_and_reference(anim, B)
+    assert energy.shape == anim.vertices.shape[:2] and ref.shape == (anim.n_frames,)
+    lr, rel = lr_errors(anim, B)
+    assert energy.sum(axis=1).mean() == pytest.approx(lr, rel=1e-12)
+    assert 100.0 * energy.sum() / ref.sum() == pytest.approx(rel, rel=1e-12)
+    # The reference is the original's edge energy: the energy against a collapsed copy.
+    np.testing.assert_allclose(ref, lr_per_frame(anim, 0.0 * B), rtol=1e-9)
 
 
 # ----------------------------------------------------------------------- real data

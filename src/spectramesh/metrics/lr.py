@@ -155,6 +155,23 @@ def lr_energy(A, B, faces=None, neighbours="ring1") -> np.ndarray:
     return _lr_arrays(A, B, faces, neighbours)[0]
 
 
+def lr_energy_and_reference(A, B, faces=None, neighbours="ring1"):
+    """Return the ARAP energies and each frame's reference energy, from one pass.
+
+    Parameters are those of :func:`lr_energy`.
+
+    Returns
+    -------
+    energy : (F, V) float64
+        As :func:`lr_energy`.
+    reference : (F,) float64
+        The original's own edge energy of each frame, ``sum_i sum_{j in N_i} w_ij
+        |v_i - v_j|^2``: what :func:`lr_rel` divides by (``lr_rel = 100 *
+        energy.sum() / reference.sum()``).
+    """
+    return _lr_arrays(A, B, faces, neighbours)
+
+
 def lr_error(A, B, faces=None, neighbours="ring1") -> float:
     """Return the LR error, eq. (11): the ARAP energy of eq. (10) averaged over frames.
 

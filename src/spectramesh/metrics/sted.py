@@ -129,9 +129,57 @@ def _temporal(Xa, Xb, dt: int, tau: float) -> np.ndarray:
     return np.mean(np.abs(lb - la) / la, axis=1)
 
 
-def _sted_frames(A, B, faces, w, dt, c, tau):
-    """Check the parameters; return per-frame spatial sums and counts, the temporal means
-    and the parameters ``(w, dt, c, tau)`` actually used."""
+@dataclass(frozen=True)
+class StedFrames:
+    """STED's parts frame by frame, from one pass; :meth:`parts` gives the sequence's.
+
+    Attributes
+    ----------
+    spatial_sum : (F,) float64
+        Sum over the vertices of frame ``f`` of their local deviations.
+    spatial_count : (F,) int64
+        Vertices of frame ``f`` that have a neighbourhood (the others are left out).
+    temporal : (F,) float64
+        Mean relative difference of the temporal edges ending at frame ``f`` (from
+        ``f - dt``); 0 for the first ``dt`` frames, which have none.
+    w, dt, c, tau
+        The parameters used (``tau`` resolved).
+    """
+
+    spatial_sum: np.ndarray
+    spatial_count: np.ndarray
+    temporal: np.ndarray
+    w: int
+    dt: int
+    c: float
+    tau: float
+
+    @property
+    def per_frame(self) -> np.ndarray:
+        """``(F,) float64``: ``sqrt(s_f^2 + c^2 t_f^2)`` with ``s_f`` the mean local
+        deviation of frame ``f`` (the first ``dt`` frames: ``s_f`` alone)."""
+        s = np.divide(self.spatial_sum, self.spatial_count,
+                      out=np.zeros_like(self.spatial_sum), where=self.spatial_count > 0)
+        return np.hypot(s, self.c * self.temporal)
+
+    def parts(self) -> StedParts:
+        """Return the sequence's STED: means over every vertex of every frame, and over
+        every temporal edge."""
+        n = int(self.spatial_count.sum())
+        s = float(self.spatial_sum.sum() / n) if n else 0.0
+        t = float(self.temporal[self.dt:].mean()) if self.temporal.size > self.dt else 0.0
+        return StedParts(float(np.hypot(s, self.c * t)), s, t, self.w, self.dt, self.c,
+                         self.tau)
+
+
+def sted_frames(
+    A, B, faces=None, *, w: int = 7, dt: int = 1, c: float = 0.3, tau: float | None = None
+) -> StedFrames:
+    """Return STED's parts per frame (:class:`StedFrames`); parameters of :func:`sted_parts`.
+
+    ``sted_frames(...).parts()`` is :func:`sted_parts` and ``.per_frame`` is
+    :func:`sted_per_frame`, from the same single pass.
+    """
     Xa, Xb = pair_of(A, B)
     F = faces_of(A, B, faces, Xa.shape[1])
     if int(w) != w or w < 1:
@@ -153,8 +201,9 @@ def _sted_frames(A, B, faces, w, dt, c, tau):
         raise InputError(f"tau must be a positive length, got {tau!r}")
     edges, P = neighbourhood_edges(F, Xa.shape[1], w)
     total, count = _spatial(Xa, Xb, edges, P)
-    temporal = _temporal(Xa, Xb, dt, float(tau))
-    return total, count, temporal, (w, dt, float(c), float(tau))
+    temporal = np.zeros(Xa.shape[0])
+    temporal[dt:] = _temporal(Xa, Xb, dt, float(tau))
+    return StedFrames(total, count, temporal, w, dt, float(c), float(tau))
 
 
 def sted_parts(
@@ -185,11 +234,7 @@ def sted_parts(
     StedParts
         ``sted``, ``spatial``, ``temporal`` (all unitless), and the parameters used.
     """
-    total, count, temporal, (w, dt, c, tau) = _sted_frames(A, B, faces, w, dt, c, tau)
-    n = int(count.sum())
-    s = float(total.sum() / n) if n else 0.0
-    t = float(temporal.mean()) if temporal.size else 0.0
-    return StedParts(float(np.hypot(s, c * t)), s, t, w, dt, c, tau)
+    return sted_frames(A, B, faces, w=w, dt=dt, c=c, tau=tau).parts()
 
 
 def sted_per_frame(
@@ -205,11 +250,7 @@ def sted_per_frame(
 
     Parameters are those of :func:`sted_parts`.
     """
-    total, count, temporal, (_, dt, c, _) = _sted_frames(A, B, faces, w, dt, c, tau)
-    s = np.divide(total, count, out=np.zeros_like(total), where=count > 0)
-    t = np.zeros_like(s)
-    t[dt:] = temporal
-    return np.hypot(s, c * t)
+    return sted_frames(A, B, faces, w=w, dt=dt, c=c, tau=tau).per_frame
 
 
 def sted(
