@@ -22,5 +22,12 @@ def decode(data, **options) -> Animation:
     return _decode(data, **options)
 
 
+def report(original, stream, output, **options):
+    """Write the HTML report of a stream; see :func:`spectramesh.htmlreport.report`."""
+    from .htmlreport import report as _report
+
+    return _report(original, stream, output, **options)
+
+
 __all__ = ["Animation", "FormatError", "InputError", "SpectrameshError", "__version__",
-           "decode", "encode"]
+           "decode", "encode", "report"]

@@ -219,6 +219,52 @@ def _cmd_eval(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- report
+
+
+def _add_report_command(sub) -> None:
+    """Register ``spectramesh report ORIGINAL STREAM -o report.html``."""
+    s = sub.add_parser("report", help="HTML report: figures, charts, side-by-side player")
+    s.add_argument("original", help="the animation that was encoded")
+    s.add_argument("stream", help="the .smsh stream")
+    s.add_argument("-o", "--output", required=True, help="the .html file to write")
+    s.add_argument("-f", "--force", action="store_true", help="overwrite the output")
+    s.add_argument("--rd", metavar="CSV", help="rd.csv of `bench rd`: draw this stream's "
+                   "point against its curves")
+    s.add_argument("--rd-sequence", metavar="NAME",
+                   help="the sequence of the rd.csv to compare with (default: the one of "
+                   "the same frame and vertex counts)")
+    s.add_argument("--budget", type=float, default=30.0, metavar="MB",
+                   help="largest file size; the player's frames are subsampled to fit "
+                   "(default 30)")
+    s.add_argument("--bits", type=int, default=16, metavar="B",
+                   help="quantisation of the player's positions, 8..16 (default 16)")
+    s.add_argument("--encode-seconds", type=float, metavar="S",
+                   help="the encode time to show (a stream does not record it)")
+    s.add_argument("--up", choices=("y", "z"), default="y", help="the player's up axis")
+    s.add_argument("--title", help="page title (default: the clip's name)")
+    _add_read_options(s)
+    s.set_defaults(func=_cmd_report)
+
+
+def _cmd_report(args) -> int:
+    from .htmlreport import report
+
+    t0 = time.perf_counter()
+    res = report(args.original, args.stream, args.output, rd=args.rd,
+                 rd_sequence=args.rd_sequence, budget_mb=args.budget,
+                 position_bits=args.bits, encode_seconds=args.encode_seconds, up=args.up,
+                 title=args.title, read_options=_read_options(args), force=args.force)
+    if not args.quiet:
+        shown = (f"all {res.frames} frames" if res.stride == 1 else
+                 f"{res.frames_shown} of {res.frames} frames (every {res.stride}th)")
+        f = res.figures
+        print(f"{res.path}: {res.bytes / 1e6:.2f} MB, {shown} in the player; KG "
+              f"{f['kg']:.4g} %, LR {f['lr']:.4g}, STED {f['sted']:.4g} "
+              f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -264,6 +310,7 @@ def _add_codec_commands(sub) -> None:
 
     cli_codec.register(sub)
     bench_cli.register(sub)
+    _add_report_command(sub)
 
 
 def main(argv: list[str] | None = None) -> int:

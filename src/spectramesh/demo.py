@@ -1,12 +1,14 @@
 """``make demo``: the main job on the bundled Khronos Fox, needing nothing outside the package.
 
 Reads the bundled ``Fox.glb`` (the *Survey* clip, welded, baked at 30 fps), converts it
-through every writable format and back, then — when the codec is available — encodes and
-decodes it and prints size, bpvf, KG, LR, STED and times.
+through every writable format and back, then encodes and decodes it, prints size, bpvf,
+KG, LR, STED and times, and writes the HTML report (``build/demo/fox_report.html``, or
+the folder given as the first argument) and prints its path.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import time
@@ -18,8 +20,14 @@ import numpy as np
 def main(argv: list[str] | None = None) -> int:
     from . import io
     from .cli import evaluate
+    from .htmlreport import report
+    from .io._atomic import atomic_path
     from .io.gltf import sample_path
 
+    parser = argparse.ArgumentParser(prog="python -m spectramesh.demo")
+    parser.add_argument("out", nargs="?", default="build/demo",
+                        help="folder for the stream and the report (default build/demo)")
+    out_dir = Path(parser.parse_args(argv).out)
     src = sample_path()
     t0 = time.perf_counter()
     anim = io.read(src, animation="Survey", fps=30.0, weld=True)
@@ -44,15 +52,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {name:16s} {size:9d} bytes  max |diff| {err:.2e}  "
                   f"faces {'identical' if same_faces else 'DIFFERENT'}  {dt:.2f} s")
 
-        try:
-            from . import codec
-        except ImportError:
-            codec = None
-        if codec is None:
-            res = evaluate(anim, anim)
-            print("eval    (identity) " + ", ".join(f"{k} {res[k]:.3g}" for k in
-                                                    ("kg", "lr", "sted")))
-            return 0
+        from . import codec
+
         t0 = time.perf_counter()
         data = codec.encode(anim)
         t_enc = time.perf_counter() - t0
@@ -65,6 +66,17 @@ def main(argv: list[str] | None = None) -> int:
               f"decode {t_dec:.2f} s")
         print(f"quality KG {res['kg']:.3f} %, LR {res['lr']:.4g} (rel {res['lr_rel']:.3f} %), "
               f"STED {res['sted']:.4g}, RMS {res['rms_bbox']:.4f} % of the diagonal")
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stream = out_dir / "fox.smsh"
+    with atomic_path(stream, force=True) as tmp:
+        tmp.write_bytes(data)
+    t0 = time.perf_counter()
+    rep = report(anim, data, out_dir / "fox_report.html", decoded=dec, encode_seconds=t_enc,
+                 decode_seconds=t_dec, force=True)
+    print(f"report  {rep.path.resolve()} ({rep.bytes / 1e6:.2f} MB, {rep.frames_shown} of "
+          f"{rep.frames} frames in the player, {time.perf_counter() - t0:.2f} s); "
+          f"stream {stream.resolve()}")
     return 0
 
 

@@ -1,0 +1,131 @@
+"""The HTML report: one self-contained page to judge a stream by eye and by numbers.
+
+:func:`report` writes it (``spectramesh report ORIGINAL STREAM -o report.html``): the
+stream's sizes, bit budget and parameters; KG, LR, LR_rel and STED; per-frame charts (errors,
+bits, clusters and key-frames, and the rate-distortion point against a ``bench rd`` CSV);
+and a WebGL player with the original and the decoded animation side by side under one
+camera, with per-vertex error colour maps. The file needs no network and no server.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..animation import Animation
+from ..errors import UnreadableFileError
+from .data import BIT_PARTS, ReportData, frame_bits, lr_vertex_map, report_data
+from .page import MB, RenderedReport, render
+from .player import FramePlan, plan_frames, player_payload
+
+__all__ = ["BIT_PARTS", "MB", "FramePlan", "RenderedReport", "ReportData", "ReportResult",
+           "frame_bits", "lr_vertex_map", "plan_frames", "player_payload", "render", "report",
+           "report_data"]
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """What :func:`report` wrote."""
+
+    path: Path
+    bytes: int
+    frames: int  # frames of the animation
+    frames_shown: int  # frames in the player
+    stride: int  # every stride-th frame is in the player
+    figures: dict  # kg, lr, lr_rel, sted, rms_bbox, max_bbox, encode_s, decode_s, ...
+
+
+def _stream_bytes(stream) -> tuple[bytes, str | None]:
+    if isinstance(stream, bytes | bytearray | memoryview):
+        return bytes(stream), None
+    try:
+        return Path(stream).read_bytes(), str(stream)
+    except OSError as exc:
+        raise UnreadableFileError(f"{stream}: {exc.strerror or exc}") from None
+
+
+def report(original, stream, output, *, decoded: Animation | None = None,
+           encode_seconds: float | None = None, decode_seconds: float | None = None,
+           rd=None, rd_sequence: str | None = None,
+           budget_mb: float = 30.0, position_bits: int = 16, up: str = "y",
+           title: str | None = None, read_options: dict | None = None,
+           force: bool = False) -> ReportResult:
+    """Write the HTML report of a stream against the animation it was encoded from.
+
+    Parameters
+    ----------
+    original : Animation or path
+        The encoded animation; a path is read by :func:`spectramesh.io.read` with
+        ``read_options`` (those used when encoding, e.g. ``{"weld": True}``).
+    stream : bytes or path
+        The ``.smsh`` stream.
+    output : path
+        The ``.html`` file to write (atomically; an existing one only with ``force``).
+    decoded : Animation, optional
+        The stream decoded already (else it is decoded, and timed, here).
+    encode_seconds, decode_seconds : float, optional
+        The times to show (a stream does not record its encode time; the decode is timed
+        here unless ``decoded`` is given).
+    rd : path, optional
+        An ``rd.csv`` of ``spectramesh bench rd``: this stream's point is drawn against
+        its curves; ``rd_sequence`` names the sequence (default: the one whose frame and
+        vertex counts match).
+    budget_mb : float
+        Largest file size in MB (10**6 bytes); above it the player's frames are subsampled.
+    position_bits : int
+        Quantisation of the player's positions, 8 to 16 bits per coordinate.
+    up : "y" or "z"
+        The player's initial up axis.
+    title : str, optional
+
+    Returns
+    -------
+    ReportResult
+
+    Raises
+    ------
+    InconsistentFramesError
+        When the stream was not made from ``original`` (other counts or faces).
+    FormatError
+        When the stream is not valid.
+    UsageError
+        For bad options, an existing output without ``force``, or a budget too small.
+    """
+    from .. import io
+    from ..io._atomic import atomic_path
+
+    sources = {}
+    if not isinstance(original, Animation):
+        sources["original"] = str(original)
+        original = io.read(original, **(read_options or {}))
+    data, where = _stream_bytes(stream)
+    if where:
+        sources["stream"] = where
+    if not budget_mb > 0:
+        from ..errors import UsageError
+
+        raise UsageError(f"the size budget must be positive, got {budget_mb} MB")
+    rows = None
+    if rd is not None:
+        from ..bench.rd import read_rows
+
+        try:
+            rows = read_rows(rd)
+        except OSError as exc:
+            raise UnreadableFileError(f"{rd}: {exc.strerror or exc}") from None
+        except (KeyError, ValueError) as exc:
+            from ..errors import InputError
+
+            raise InputError(f"{rd}: not an rd.csv of spectramesh bench rd ({exc})") from None
+        sources["rd"] = str(rd)
+    output = Path(os.fspath(output))
+    with atomic_path(output, force=force) as tmp:  # refuses an existing output up front
+        d = report_data(original, data, decoded=decoded, encode_seconds=encode_seconds,
+                        decode_seconds=decode_seconds)
+        page = render(d, budget_bytes=int(budget_mb * MB), bits=position_bits, title=title,
+                      sources=sources, rd_rows=rows, rd_sequence=rd_sequence, up=up)
+        raw = page.html.encode("utf-8")
+        tmp.write_bytes(raw)
+    return ReportResult(output, len(raw), original.n_frames, int(page.plan.frames.size),
+                        page.plan.stride, dict(d.figures))
