@@ -249,6 +249,7 @@ def _add_report_command(sub) -> None:
 
 def _cmd_report(args) -> int:
     from .htmlreport import report
+    from .htmlreport.page import ordinal
 
     t0 = time.perf_counter()
     res = report(args.original, args.stream, args.output, rd=args.rd,
@@ -257,7 +258,7 @@ def _cmd_report(args) -> int:
                  title=args.title, read_options=_read_options(args), force=args.force)
     if not args.quiet:
         shown = (f"all {res.frames} frames" if res.stride == 1 else
-                 f"{res.frames_shown} of {res.frames} frames (every {res.stride}th)")
+                 f"{res.frames_shown} of {res.frames} frames (every {ordinal(res.stride)})")
         f = res.figures
         print(f"{res.path}: {res.bytes / 1e6:.2f} MB, {shown} in the player; KG "
               f"{f['kg']:.4g} %, LR {f['lr']:.4g}, STED {f['sted']:.4g} "

@@ -73,6 +73,12 @@ def _seconds(s) -> str:
     return f"{s:.3g} s" if s < 100 else f"{s / 60:.1f} min"
 
 
+def ordinal(n: int) -> str:
+    """``1st``, ``2nd``, ``3rd``, ``4th``, ..., ``11th``, ``21st``."""
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
 def _card(key: str, value: str, detail: str = "") -> str:
     d = f'<div class="d">{detail}</div>' if detail else ""
     return f'<div class="card"><div class="k">{_e(key)}</div><div class="v">{value}</div>{d}</div>'
@@ -219,7 +225,7 @@ def _player_note(d: ReportData, plan: FramePlan, bits: int, step: float, budget:
         s = f" All {n:,} frames are shown (size budget {budget / MB:g} MB)."
     else:
         s = (f" Frames are subsampled to stay under the size budget of {budget / MB:g} MB: "
-             f"every {plan.stride}th frame, {plan.frames.size:,} of {n:,} (the charts have "
+             f"every {ordinal(plan.stride)} frame, {plan.frames.size:,} of {n:,} (the charts have "
              "all of them); a larger --budget shows more.")
     return _e(q + s)
 

@@ -144,7 +144,8 @@ def player_payload(d: ReportData, plan: FramePlan, *, bits: int = 16) -> dict:
         "origin": origin.tolist(),
         "step": step,
         "centre": ((lo + hi) / 2).tolist(),
-        "radius": float(np.linalg.norm(hi - lo) / 2) or 1.0,
+        "radius": float(np.linalg.norm(hi - lo) / 2) or 1.0,  # bounds everything: clipping
+        "fit": float((hi - lo).max() / 2) or 1.0,  # what the initial view frames
         "faces": _b64(d.original.faces, "<u4"),
         "original": _b64(q(A), "<u2"),
         "decoded": _b64(q(B), "<u2"),

@@ -235,7 +235,7 @@
     if (state.up === "z") dir = [sy * cp, -cy * cp, sp];
     else dir = [sy * cp, sp, cy * cp];
     const fov = 35 * Math.PI / 180;
-    const dist = (D.radius / Math.sin(fov / 2)) * 1.05 / state.zoom;
+    const dist = (D.fit / Math.sin(fov / 2)) * 1.05 / state.zoom;
     const target = [D.centre[0] + state.pan[0], D.centre[1] + state.pan[1], D.centre[2] + state.pan[2]];
     const eye = [target[0] + dir[0] * dist, target[1] + dir[1] * dist, target[2] + dir[2] * dist];
     return { eye, target, up, fov, dist };
