@@ -84,6 +84,20 @@ def _card(key: str, value: str, detail: str = "") -> str:
     return f'<div class="card"><div class="k">{_e(key)}</div><div class="v">{value}</div>{d}</div>'
 
 
+def _clusters_value(clusters: list[dict]) -> str:
+    bases = sorted({c["bases"] for c in clusters})
+    b = str(bases[0]) if len(bases) == 1 else f"{bases[0]}–{bases[-1]}"
+    return f"{len(clusters)} × {b}"
+
+
+def _steps_detail(clusters: list[dict]) -> str:
+    lo = min(c["step_min"] for c in clusters)
+    hi = max(c["step_max"] for c in clusters)
+    bands = sorted({c["bands"] for c in clusters})
+    steps = _num(lo) if lo == hi else f"{_num(lo)} – {_num(hi)}"
+    return f"coefficient step {steps}; {'/'.join(map(str, bands))} bands"
+
+
 def summary_html(d: ReportData) -> str:
     """The header: sizes, rate, errors, times, and the bit budget by section."""
     info, fig, o = d.info, d.figures, d.original
@@ -103,6 +117,8 @@ def summary_html(d: ReportData) -> str:
               f"spatial {_num(fig['sted_spatial'])}, temporal {_num(fig['sted_temporal'])}"),
         _card("RMS error", f"{_num(fig['rms_bbox'])} %",
               f"of the diagonal; max {_num(fig['max_bbox'])} %"),
+        _card("clusters × bases", _e(_clusters_value(info["clusters"])),
+              _e(_steps_detail(info["clusters"]))),
         _card("encode", _e(_seconds(fig["encode_s"])),
               "" if fig["encode_s"] is not None else "not recorded in the stream"),
         _card("decode", _e(_seconds(fig["decode_s"])),
@@ -268,7 +284,7 @@ def render(d: ReportData, *, budget_bytes: int = 30 * MB, bits: int = 16,
     fixed = {
         "VERSION": _e(__version__),
         "TITLE": _e(title),
-        "SUBTITLE": sub or _e(name),
+        "SUBTITLE": sub,
         "CSS": _asset("report.css"),
         "SUMMARY": summary_html(d),
         "CHARTS": '<section id="charts"><h2>Charts</h2>'
