@@ -303,7 +303,7 @@ def render(d: ReportData, *, budget_bytes: int = 30 * MB, bits: int = 16,
                            rest - _JSON_PER_FRAME * o.n_frames)
         payload = player_payload(d, plan, bits=bits)
         payload["up"] = up
-        data = json.dumps(payload, separators=(",", ":")).replace("</", "<\\/")
+        data = json.dumps(payload, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
         note = _player_note(d, plan, bits, payload["step"], budget_bytes)
         page = _fill(fixed, data=data, note=note)
         size = len(page.encode("utf-8"))
