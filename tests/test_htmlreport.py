@@ -337,9 +337,8 @@ def test_page_in_browser(browser, page):
     # The play button starts it again from there.
     btn = _rect(b, "play")
     b.click(btn[0] + btn[2] / 2, btn[1] + btn[3] / 2)
-    time.sleep(0.6)
-    s2 = _state(b)
-    assert s2["playing"] and s2["frame"] != s["frame"]
+    assert _state(b)["playing"]
+    b.wait_for(f"spectrameshPlayer.frame !== {s['frame']}", timeout=5.0)
 
     # The colour map changes the decoded mesh's pixels, and only those; its legend shows.
     _open(b, url + "#frame=5&paused")
@@ -361,5 +360,12 @@ def test_page_in_browser(browser, page):
     # ... and the fragment chooses it too
     _open(b, url + "#frame=5&paused&map=lr")
     assert _state(b)["map"] == "lr"
+
+    # What is drawn follows the frame, in both halves (a fragment change seeks too).
+    b.evaluate("location.hash = 'frame=12&paused&map=none'")
+    b.wait_for("spectrameshPlayer.frame === 12")
+    _settle(b)
+    l2, r2 = _player_halves(b, b.screenshot())
+    assert _changed(l0, l2).mean() > 0.01 and _changed(r0, r2).mean() > 0.01
 
     assert b.console_errors() == []

@@ -463,9 +463,10 @@
   canvas.addEventListener("dblclick", resetView);
 
   document.addEventListener("keydown", (e) => {
-    if (e.target instanceof HTMLInputElement || e.target instanceof HTMLSelectElement) {
-      if (e.target !== scrub) return;
-    }
+    // Form controls keep their own keys (space on a button clicks it, arrows move the
+    // scrub bar): handling them here too would act twice.
+    if (e.target.closest && e.target.closest("input, select, button, textarea")) return;
+    if (e.altKey || e.ctrlKey || e.metaKey) return;
     if (e.key === " ") { e.preventDefault(); setPlaying(!state.playing); }
     else if (e.key === "ArrowRight" || e.key === "ArrowLeft") {
       e.preventDefault();
