@@ -26,6 +26,8 @@ class ReportData:
 
     Attributes
     ----------
+    original, decoded : Animation
+        The encoded animation and the stream decoded, ``vertices (F,V,3)``.
     info : dict
         :func:`spectramesh.codec.stream_info` of the stream.
     figures : dict
