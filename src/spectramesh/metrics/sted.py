@@ -87,10 +87,12 @@ def neighbourhood_edges(F: np.ndarray, n: int, w: int) -> tuple[np.ndarray, sp.c
     return edges, P
 
 
-def _spatial(Xa, Xb, edges, P) -> float:
+def _spatial(Xa, Xb, edges, P) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame ``(F,)``: the sum of the local deviations over vertices, and their count."""
     nf = Xa.shape[0]
     m = edges.shape[0]
-    total, count = 0.0, 0
+    total = np.zeros(nf)
+    count = np.zeros(nf, dtype=np.int64)
     step = max(1, _BLOCK_EDGE_FRAMES // max(3 * m, 1))
     for f0 in range(0, nf, step):
         sl = slice(f0, min(nf, f0 + step))
@@ -110,19 +112,98 @@ def _spatial(Xa, Xb, edges, P) -> float:
         ok = sw > 0
         mean = np.divide(s1, sw, out=np.zeros_like(sw), where=ok)
         var = np.divide(s2, sw, out=np.zeros_like(sw), where=ok) - mean * mean
-        total += float(np.sqrt(np.clip(var, 0.0, None))[ok].sum())
-        count += int(ok.sum())
-    return total / count if count else 0.0
+        total[sl] = np.where(ok, np.sqrt(np.clip(var, 0.0, None)), 0.0).sum(axis=0)
+        count[sl] = ok.sum(axis=0)
+    return total, count
 
 
-def _temporal(Xa, Xb, dt: int, tau: float) -> float:
+def _temporal(Xa, Xb, dt: int, tau: float) -> np.ndarray:
+    """``(F - dt,)``: the mean relative difference of the temporal edges ending at each
+    frame ``dt..F-1``."""
     if Xa.shape[0] <= dt:
-        return 0.0
+        return np.zeros(0)
     da = np.linalg.norm(Xa[dt:] - Xa[:-dt], axis=2)
     db = np.linalg.norm(Xb[dt:] - Xb[:-dt], axis=2)
     la = np.sqrt(da * da + tau * tau)
     lb = np.sqrt(db * db + tau * tau)
-    return float(np.mean(np.abs(lb - la) / la))
+    return np.mean(np.abs(lb - la) / la, axis=1)
+
+
+@dataclass(frozen=True)
+class StedFrames:
+    """STED's parts frame by frame, from one pass; :meth:`parts` gives the sequence's.
+
+    Attributes
+    ----------
+    spatial_sum : (F,) float64
+        Sum over the vertices of frame ``f`` of their local deviations.
+    spatial_count : (F,) int64
+        Vertices of frame ``f`` that have a neighbourhood (the others are left out).
+    temporal : (F,) float64
+        Mean relative difference of the temporal edges ending at frame ``f`` (from
+        ``f - dt``); 0 for the first ``dt`` frames, which have none.
+    w, dt, c, tau
+        The parameters used (``tau`` resolved).
+    """
+
+    spatial_sum: np.ndarray
+    spatial_count: np.ndarray
+    temporal: np.ndarray
+    w: int
+    dt: int
+    c: float
+    tau: float
+
+    @property
+    def per_frame(self) -> np.ndarray:
+        """``(F,) float64``: ``sqrt(s_f^2 + c^2 t_f^2)`` with ``s_f`` the mean local
+        deviation of frame ``f`` (the first ``dt`` frames: ``s_f`` alone)."""
+        s = np.divide(self.spatial_sum, self.spatial_count,
+                      out=np.zeros_like(self.spatial_sum), where=self.spatial_count > 0)
+        return np.hypot(s, self.c * self.temporal)
+
+    def parts(self) -> StedParts:
+        """Return the sequence's STED: means over every vertex of every frame, and over
+        every temporal edge."""
+        n = int(self.spatial_count.sum())
+        s = float(self.spatial_sum.sum() / n) if n else 0.0
+        t = float(self.temporal[self.dt:].mean()) if self.temporal.size > self.dt else 0.0
+        return StedParts(float(np.hypot(s, self.c * t)), s, t, self.w, self.dt, self.c,
+                         self.tau)
+
+
+def sted_frames(
+    A, B, faces=None, *, w: int = 7, dt: int = 1, c: float = 0.3, tau: float | None = None
+) -> StedFrames:
+    """Return STED's parts per frame (:class:`StedFrames`); parameters of :func:`sted_parts`.
+
+    ``sted_frames(...).parts()`` is :func:`sted_parts` and ``.per_frame`` is
+    :func:`sted_per_frame`, from the same single pass.
+    """
+    Xa, Xb = pair_of(A, B)
+    F = faces_of(A, B, faces, Xa.shape[1])
+    if int(w) != w or w < 1:
+        raise InputError(f"w must be a positive number of hops, got {w!r}")
+    if int(dt) != dt or dt < 1:
+        raise InputError(f"dt must be a positive number of frames, got {dt!r}")
+    if not np.isfinite(c) or c < 0:
+        raise InputError(f"c must be a non-negative weight, got {c!r}")
+    w, dt = int(w), int(dt)
+    if tau is None:
+        tau = 0.0
+        if Xa.shape[0] > dt:
+            tau = float(np.linalg.norm(Xa[dt:] - Xa[:-dt], axis=2).mean())
+        if tau == 0.0:
+            tau = 1e-3 * bbox_diagonal(Xa)
+        if tau == 0.0:
+            raise InputError("STED undefined: the original is a single point")
+    elif not np.isfinite(tau) or tau <= 0:
+        raise InputError(f"tau must be a positive length, got {tau!r}")
+    edges, P = neighbourhood_edges(F, Xa.shape[1], w)
+    total, count = _spatial(Xa, Xb, edges, P)
+    temporal = np.zeros(Xa.shape[0])
+    temporal[dt:] = _temporal(Xa, Xb, dt, float(tau))
+    return StedFrames(total, count, temporal, w, dt, float(c), float(tau))
 
 
 def sted_parts(
@@ -153,29 +234,23 @@ def sted_parts(
     StedParts
         ``sted``, ``spatial``, ``temporal`` (all unitless), and the parameters used.
     """
-    Xa, Xb = pair_of(A, B)
-    F = faces_of(A, B, faces, Xa.shape[1])
-    if int(w) != w or w < 1:
-        raise InputError(f"w must be a positive number of hops, got {w!r}")
-    if int(dt) != dt or dt < 1:
-        raise InputError(f"dt must be a positive number of frames, got {dt!r}")
-    if not np.isfinite(c) or c < 0:
-        raise InputError(f"c must be a non-negative weight, got {c!r}")
-    w, dt = int(w), int(dt)
-    if tau is None:
-        tau = 0.0
-        if Xa.shape[0] > dt:
-            tau = float(np.linalg.norm(Xa[dt:] - Xa[:-dt], axis=2).mean())
-        if tau == 0.0:
-            tau = 1e-3 * bbox_diagonal(Xa)
-        if tau == 0.0:
-            raise InputError("STED undefined: the original is a single point")
-    elif not np.isfinite(tau) or tau <= 0:
-        raise InputError(f"tau must be a positive length, got {tau!r}")
-    edges, P = neighbourhood_edges(F, Xa.shape[1], w)
-    s = _spatial(Xa, Xb, edges, P)
-    t = _temporal(Xa, Xb, dt, float(tau))
-    return StedParts(float(np.hypot(s, c * t)), s, t, w, dt, float(c), float(tau))
+    return sted_frames(A, B, faces, w=w, dt=dt, c=c, tau=tau).parts()
+
+
+def sted_per_frame(
+    A, B, faces=None, *, w: int = 7, dt: int = 1, c: float = 0.3, tau: float | None = None
+) -> np.ndarray:
+    """Return ``(F,) float64``: STED of each frame, ``sqrt(s_f^2 + c^2 t_f^2)``.
+
+    ``s_f`` is the mean local deviation over the vertices of frame ``f``, ``t_f`` the mean
+    over the temporal edges that end at frame ``f`` (from ``f - dt``); the first ``dt``
+    frames have none, and their value is ``s_f`` alone. ``tau`` is the sequence's (as in
+    :func:`sted_parts`), so the values are comparable along the sequence. For plots: the
+    sequence's STED combines the means over all frames, not the mean of these.
+
+    Parameters are those of :func:`sted_parts`.
+    """
+    return sted_frames(A, B, faces, w=w, dt=dt, c=c, tau=tau).per_frame
 
 
 def sted(
