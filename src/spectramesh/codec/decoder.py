@@ -473,10 +473,9 @@ def stream_info(data: bytes | bytearray | memoryview) -> dict:
 
 def _cluster_info(s: ParsedStream, j: int, c: ClusterInfo) -> dict:
     """One cluster of :func:`stream_info`: its tool and what it codes with."""
-    d = {"frames": int(c.frames.size), "key_frame": c.key_frame, "tool": c.tool.name.lower()}
-    if c.tool.spectral:
-        d.update(bases=c.k, bands=int(c.steps.size), step_min=float(c.steps.min()),
-                 step_max=float(c.steps.max()))
+    d = {"frames": int(c.frames.size), "key_frame": c.key_frame, "tool": c.tool.name.lower(),
+         "bases": c.k if c.tool.spectral else None, "bands": int(c.steps.size),
+         "step_min": float(c.steps.min()), "step_max": float(c.steps.max())}
     if c.tool != ClusterTool.PREDICTIVE:
         mv, _ = s.section(SectionTag.COEFFICIENTS, j)
         if len(mv):

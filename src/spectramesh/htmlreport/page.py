@@ -85,7 +85,10 @@ def _card(key: str, value: str, detail: str = "") -> str:
 
 
 def _clusters_value(clusters: list[dict]) -> str:
-    bases = sorted({c["bases"] for c in clusters})
+    bases = sorted({c["bases"] for c in clusters if c.get("bases") is not None})
+    if not bases:  # vertex-domain clusters: no basis
+        ranks = sorted({c.get("rank") or 0 for c in clusters})
+        return f"{len(clusters)} × vertex PCA, rank {'/'.join(map(str, ranks))}"
     b = str(bases[0]) if len(bases) == 1 else f"{bases[0]}–{bases[-1]}"
     return f"{len(clusters)} × {b}"
 
@@ -155,7 +158,10 @@ def params_html(d: ReportData) -> str:
         steps = _num(c["step_min"]) if c["step_min"] == c["step_max"] else (
             f"{_num(c['step_min'])} – {_num(c['step_max'])}")
         cb = coef_bits[frames].sum() / 8
-        rows.append(f"<tr><td>{j}</td><td>{c['frames']}</td><td>{key}</td><td>{c['bases']}</td>"
+        basis = c["bases"] if c.get("bases") is not None else "—"
+        if c.get("rank"):
+            basis = f"{basis} (rank {c['rank']}, {c.get('tool', '')})"
+        rows.append(f"<tr><td>{j}</td><td>{c['frames']}</td><td>{key}</td><td>{basis}</td>"
                     f"<td>{c['bands']}</td><td>{steps}</td><td>{cb:,.0f}</td></tr>")
     flags = ", ".join(info["decoder"]) or "none"
     return (
