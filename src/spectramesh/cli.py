@@ -17,53 +17,28 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .cli_base import (
+    Parser,
+    Progress,
+    add_json_option,
+    error_line,
+    json_default,
+    progress_enabled,
+    say,
+)
+from .cli_base import add_read_options as _add_read_options
+from .cli_base import read_options as _read_options
 from .errors import SpectrameshError, UsageError
 
-
-class _Parser(argparse.ArgumentParser):
-    """argparse that raises :class:`UsageError` instead of exiting, so errors are uniform."""
-
-    def error(self, message):  # noqa: D401 - argparse API
-        where = self.prog.removeprefix("spectramesh").strip()
-        raise UsageError(f"{where}: {message}" if where else message)
-
-
-def _read_options(args) -> dict:
-    opts = {}
-    for key in ("animation", "fps", "weld", "mesh", "prim", "node"):
-        v = getattr(args, key, None)
-        if v not in (None, False):
-            opts[key] = v
-    return opts
-
-
-def _add_read_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--animation", metavar="NAME", help="glTF clip by name (default: the first)")
-    p.add_argument("--fps", type=float,
-                   help="frame rate: glTF sampling rate (default 30); OBJ/PC2/MDD/USD override")
-    p.add_argument("--weld", action="store_true",
-                   help="glTF: merge seam duplicates sharing rest position and skin")
-    p.add_argument("--mesh", metavar="FILE", help="PC2/MDD: the mesh that gives the faces")
-    p.add_argument("--prim", metavar="PATH", help="USD: the mesh prim to read")
-    p.add_argument("--node", metavar="NAME",
-                   help="glTF: the mesh node (index, node or mesh name, or 'all')")
+# The sub-parsers' class: every command made with it takes the global options too.
+_Parser = Parser
 
 
 def _emit(obj, as_json: bool, lines: list[str]) -> None:
     if as_json:
-        print(json.dumps(obj, indent=2, sort_keys=False, default=_json_default))
+        print(json.dumps(obj, indent=2, sort_keys=False, default=json_default))
     else:
         print("\n".join(lines))
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 # --------------------------------------------------------------------------- info
@@ -101,10 +76,10 @@ def _cmd_info(args) -> int:
 
     path = Path(args.file)
     if path.suffix.lower() == ".smsh":
-        from .cli_codec import _read_stream
+        from .cli_base import read_input_bytes
         from .codec import stream_info
 
-        info = stream_info(_read_stream(str(path)))
+        info = stream_info(read_input_bytes(str(path)))
         info = {"path": str(path), "format": "smsh", **info}
         _emit(info, args.json, _info_lines(info))
         return 0
@@ -118,7 +93,8 @@ def _cmd_info(args) -> int:
                 "note": "not an animation format spectramesh reads"}
         _emit(info, args.json, [f"{path}: {info['bytes']} bytes, not an animation"])
         return 0
-    anim = io.read(path, **_read_options(args))
+    with _progress(args, str(path)).step("read"):
+        anim = io.read(path, **_read_options(args))
     info = {"path": str(path), "format": fmt, **animation_summary(anim)}
     _emit(info, args.json, _info_lines(info))
     return 0
@@ -152,13 +128,18 @@ def _cmd_convert(args) -> int:
     from . import io
 
     t0 = time.perf_counter()
-    anim = io.read(args.input, **_read_options(args))
-    io.write(args.output, anim, force=args.force)
-    if not args.quiet:
-        print(f"{args.input} -> {args.output}: {anim.n_frames} frames, {anim.n_vertices} "
-              f"vertices, {anim.n_faces} faces ({time.perf_counter() - t0:.2f} s)",
-              file=sys.stderr)
+    progress = _progress(args, args.input)
+    with progress.step("read"):
+        anim = io.read(args.input, **_read_options(args))
+    with progress.step("write"):
+        io.write(args.output, anim, force=args.force)
+    say(args, f"{args.input} -> {args.output}: {anim.n_frames} frames, {anim.n_vertices} "
+        f"vertices, {anim.n_faces} faces ({time.perf_counter() - t0:.2f} s)")
     return 0
+
+
+def _progress(args, label: str) -> Progress:
+    return Progress(label, progress_enabled(args))
 
 
 # --------------------------------------------------------------------------- eval
@@ -201,8 +182,10 @@ def evaluate(original, decoded, *, stream_bytes: int | None = None, neighbours="
 def _cmd_eval(args) -> int:
     from . import io
 
-    original = io.read(args.original, **_read_options(args))
-    decoded = io.read(args.decoded, **_read_options(args))
+    progress = _progress(args, args.decoded)
+    with progress.step("read"):
+        original = io.read(args.original, **_read_options(args))
+        decoded = io.read(args.decoded, **_read_options(args))
     size = Path(args.stream).stat().st_size if args.stream else None
     neighbours = args.neighbours
     if neighbours != "ring1":
@@ -211,7 +194,8 @@ def _cmd_eval(args) -> int:
         except ValueError:
             msg = f"--neighbours must be 'ring1' or a radius, got {neighbours!r}"
             raise UsageError(msg) from None
-    res = evaluate(original, decoded, stream_bytes=size, neighbours=neighbours)
+    with progress.step("quality"):
+        res = evaluate(original, decoded, stream_bytes=size, neighbours=neighbours)
     lines = [f"KG {res['kg']:.4f} %  LR {res['lr']:.6g}  LR_rel {res['lr_rel']:.4f} %  "
              f"STED {res['sted']:.6g}  RMS {res['rms_bbox']:.4f} %  max {res['max_bbox']:.4f} %"
              + (f"  bpvf {res['bpvf']:.4f}" if "bpvf" in res else "")]
@@ -223,16 +207,22 @@ def _cmd_eval(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Return the argument parser of the ``spectramesh`` command."""
-    p = _Parser(prog="spectramesh", description="Animated triangle mesh codec and tools.")
+    """Return the argument parser of the ``spectramesh`` command.
+
+    Every parser is a :class:`~spectramesh.cli_base.Parser`, which adds the global options
+    (``-q``, ``-v``, ``--debug``) itself: a command added here needs nothing more for
+    them to work before or after its name.
+    """
+    p = Parser(prog="spectramesh", description="Animated triangle mesh codec and tools.",
+               epilog="Exit codes: 0 success, 1 internal error, 2 usage error, 3 bad input, "
+               "4 corrupt stream; with several inputs, the highest code among the failed "
+               "ones.")
     p.add_argument("-V", "--version", action="version", version=f"spectramesh {__version__}")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary lines")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
 
     s = sub.add_parser("info", help="describe an animation file or a .smsh stream")
     s.add_argument("file")
-    s.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json_option(s)
     _add_read_options(s)
     s.set_defaults(func=_cmd_info)
 
@@ -247,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("original")
     s.add_argument("decoded")
     s.add_argument("--stream", metavar="FILE", help="the stream, to report bpvf")
-    s.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json_option(s)
     s.add_argument("--neighbours", default="ring1",
                    help="LR neighbourhood: 'ring1' (default) or an epsilon radius")
     _add_read_options(s)
@@ -269,30 +259,26 @@ def _add_codec_commands(sub) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code."""
     argv = sys.argv[1:] if argv is None else argv
-    debug = "--debug" in argv
+    debug = "--debug" in argv  # before parsing, so that a usage error can show it too
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
+        debug = args.debug
         if args.command is None:
             parser.print_help(sys.stderr)
             return UsageError.exit_code
         return int(args.func(args) or 0)
-    except SpectrameshError as exc:
-        if debug:
-            traceback.print_exc()
-        print(f"spectramesh: error: {exc}", file=sys.stderr)
-        return exc.exit_code
     except KeyboardInterrupt:
         print("spectramesh: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
-    except Exception as exc:  # a bug: one line unless --debug
+    except Exception as exc:  # a SpectrameshError, or a bug: one line unless --debug
         if debug:
             traceback.print_exc()
-        print(f"spectramesh: internal error: {type(exc).__name__}: {exc} "
-              "(run with --debug for the traceback)", file=sys.stderr)
-        return 1
+        code, line = error_line(exc)
+        print(line, file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

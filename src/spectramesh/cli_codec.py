@@ -1,53 +1,107 @@
-"""``spectramesh encode`` and ``spectramesh decode``."""
+"""``spectramesh encode`` and ``spectramesh decode``: zstd's conventions.
+
+``-o`` is optional for one input (``walk.npz`` -> ``walk.smsh`` -> ``walk.npz``, beside
+the input); ``-`` is stdin or stdout; several inputs go in one call (into ``-o DIR/``
+or beside each input), each reported, one failure not stopping the rest. Nothing is
+overwritten without ``-f``. ``--json`` prints one JSON object per input.
+"""
 
 from __future__ import annotations
 
-import sys
+import argparse
 import time
+from dataclasses import asdict
 from pathlib import Path
 
-from .errors import UnreadableFileError, UsageError
+from .cli_base import (
+    PIPE_FORMATS,
+    STDIO,
+    Job,
+    Progress,
+    Result,
+    add_json_option,
+    add_read_options,
+    animation_stem,
+    check_pipe_format,
+    check_stdout,
+    display_name,
+    output_plan,
+    read_animation,
+    read_input_bytes,
+    read_options,
+    refuse_existing,
+    run_each,
+    timed,
+    write_animation,
+    write_output_bytes,
+)
+from .errors import UsageError
+
+#: Extensions ``decode --format`` accepts (formats written to one file).
+DECODE_FORMATS = ("npz", "glb", "gltf", "usd", "usda", "usdc", "pc2", "mdd", "tar",
+                  "tar.gz", "tar.xz")
+
+# Kept for callers of the former private helper.
+_read_stream = read_input_bytes
+
+
+def _add_output_options(s, output_help: str) -> None:
+    s.add_argument("-o", "--output", metavar="PATH", help=output_help)
+    s.add_argument("-f", "--force", action="store_true", help="overwrite existing outputs")
+    add_json_option(s, "one JSON object per input, one per line")
 
 
 def register(sub) -> None:
     """Add the codec commands to the ``spectramesh`` sub-parsers."""
-    from .cli import _add_read_options
-
-    s = sub.add_parser("encode", help="compress an animation into a .smsh stream")
-    s.add_argument("input")
-    s.add_argument("-o", "--output", required=True, help="the .smsh file to write")
-    s.add_argument("-f", "--force", action="store_true", help="overwrite the output")
-    s.add_argument("--clusters", type=int, metavar="J",
+    s = sub.add_parser(
+        "encode", help="compress animations into .smsh streams",
+        description="Compress each INPUT into a .smsh stream: walk.npz -> walk.smsh beside "
+        "it, or as -o says. '-' reads stdin (format from --format, default npz) and writes "
+        "stdout.")
+    s.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="animation file, OBJ folder, glob or archive; '-' for stdin")
+    _add_output_options(s, "output file ('-' for stdout), or folder (several inputs, or "
+                           "a name ending in /); default: INPUT's name with .smsh, beside it")
+    s.add_argument("--format", choices=PIPE_FORMATS, metavar="EXT",
+                   help="format of the animation on stdin (default npz): "
+                   + ", ".join(PIPE_FORMATS))
+    s.add_argument("--quality", action=argparse.BooleanOptionalAction, default=None,
+                   help="decode the stream and report KG, LR, STED against the input "
+                   "(default: with --json)")
+    g = s.add_argument_group("codec parameters")
+    g.add_argument("--clusters", type=int, metavar="J",
                    help="pose clusters (default: about one per 30 frames, at most 10)")
-    s.add_argument("--bases", type=int, metavar="K",
+    g.add_argument("--bases", type=int, metavar="K",
                    help="manifold-harmonic bases per cluster (default: min(1000, V/3))")
-    s.add_argument("--keyframe", choices=("medoid", "average"), default="medoid",
+    g.add_argument("--keyframe", choices=("medoid", "average"), default="medoid",
                    help="key-frame of a cluster: its medoid or the edge-space average")
-    s.add_argument("--keyframe-bits", type=int, metavar="B",
+    g.add_argument("--keyframe-bits", type=int, metavar="B",
                    help="quantisation bits of the key-frame positions (default 11)")
-    s.add_argument("--coef-step", type=float, metavar="Q",
+    g.add_argument("--coef-step", type=float, metavar="Q",
                    help="coefficient step relative to the key-frame's diagonal*sqrt(area) "
                    "(default 5e-5)")
-    s.add_argument("--step-tilt", type=float, metavar="T",
+    g.add_argument("--step-tilt", type=float, metavar="T",
                    help="growth of the step with frequency band (default 0)")
-    _add_read_options(s)
+    add_read_options(s, "reading the input")
     s.set_defaults(func=_cmd_encode)
 
-    s = sub.add_parser("decode", help="decompress a .smsh stream")
-    s.add_argument("input")
-    s.add_argument("-o", "--output", required=True,
-                   help="output animation (format by extension)")
-    s.add_argument("-f", "--force", action="store_true", help="overwrite the output")
+    s = sub.add_parser(
+        "decode", help="decompress .smsh streams",
+        description="Decompress each INPUT .smsh stream: walk.smsh -> walk.npz beside it "
+        "(--format for another format), or as -o says. '-' reads stdin and writes stdout.")
+    s.add_argument("inputs", nargs="+", metavar="INPUT", help=".smsh stream; '-' for stdin")
+    _add_output_options(s, "output animation, format by extension ('-' for stdout; a "
+                           "name without extension is an OBJ folder), or folder for several "
+                           "inputs; default: INPUT's name with the --format extension")
+    s.add_argument("--format", choices=DECODE_FORMATS, metavar="EXT",
+                   help="format of outputs that -o does not name (stdout, default names): "
+                   + ", ".join(DECODE_FORMATS) + " (default npz)")
     s.add_argument("--frames", metavar="A:B",
                    help="decode only frames A..B-1 (Python slice syntax, e.g. 10:20, :5, -3:)")
+    s.add_argument("--original", metavar="FILE",
+                   help="the animation that was encoded: report KG, LR, STED against it")
+    add_read_options(s, "reading --original")
     s.set_defaults(func=_cmd_decode)
-
-
-def _read_stream(path: str) -> bytes:
-    try:
-        return Path(path).read_bytes()
-    except OSError as exc:
-        raise UnreadableFileError(f"{path}: {exc.strerror or exc}") from None
 
 
 def _parse_frames(text: str) -> slice:
@@ -64,47 +118,212 @@ def _parse_frames(text: str) -> slice:
     raise UsageError(f"--frames must look like A:B (e.g. 10:20), got {text!r}")
 
 
-def _cmd_encode(args) -> int:
-    from . import codec, io
-    from .cli import _read_options
-    from .io._atomic import atomic_path
+def _check_json_and_stdout(args, jobs: list[Job]) -> None:
+    if args.json and any(j.output == STDIO for j in jobs):
+        raise UsageError("--json prints on stdout, which -o - (or stdin's output) already "
+                         "uses: name an output file")
 
+
+def _quality(original, decoded, n_bytes: int) -> dict:
+    """KG, LR, LR_rel, STED, RMS and max of ``decoded`` against ``original``."""
+    from .cli import evaluate
+
+    res = evaluate(original, decoded, stream_bytes=n_bytes)
+    return {k: res[k] for k in ("kg", "lr", "lr_rel", "sted", "rms_bbox", "max_bbox",
+                                "neighbours")}
+
+
+def _quality_text(q: dict | None) -> str:
+    if not q:
+        return ""
+    return (f"; KG {q['kg']:.4f} %, LR {q['lr']:.4g} (rel {q['lr_rel']:.3f} %), "
+            f"STED {q['sted']:.4g}")
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+# --------------------------------------------------------------------------- encode
+
+
+def _encode_name(path: str) -> str:
+    if any(c in path for c in "*?["):
+        raise UsageError(f"{path}: a glob has no default output name; give -o FILE")
+    return animation_stem(path) + ".smsh"
+
+
+def _encode_params(args) -> dict:
     params = {"keyframe": args.keyframe}
     for name in ("clusters", "bases", "keyframe_bits", "coef_step", "step_tilt"):
         v = getattr(args, name)
         if v is not None:
             params[name] = v
-    t0 = time.perf_counter()
-    anim = io.read(args.input, **_read_options(args))
-    t_read = time.perf_counter() - t0
-    # Refuse early, before minutes of encoding, when the output exists.
-    with atomic_path(args.output, force=args.force) as tmp:
-        t0 = time.perf_counter()
-        stats: dict = {}
-        data = codec.encode(anim, progress=not args.quiet, stats=stats, **params)
-        t_enc = time.perf_counter() - t0
-        tmp.write_bytes(data)
-    if not args.quiet:
-        bpvf = 8.0 * len(data) / (anim.n_frames * anim.n_vertices)
-        print(f"{args.output}: {len(data)} bytes, {bpvf:.3f} bpvf, {stats['clusters']} "
-              f"clusters x {max(stats['bases'])} bases, {anim.n_frames} frames x "
-              f"{anim.n_vertices} vertices; encoded in {t_enc:.2f} s (read {t_read:.2f} s)",
-              file=sys.stderr)
-    return 0
+    return params
+
+
+def _chosen_params(params: dict, stats: dict) -> dict:
+    """What the encoder used: the settings with their defaults, then what it chose."""
+    from .codec import EncodeParams
+
+    settings = asdict(EncodeParams(**params))
+    chosen = {k: settings[k] for k in ("clusters", "bases", "keyframe", "keyframe_bits",
+                                       "coef_step", "step_tilt")}
+    chosen.update({k: v for k, v in stats.items() if k not in ("encode_s", "bytes")})
+    return chosen
+
+
+def _cmd_encode(args) -> int:
+    if args.format and STDIO not in args.inputs:
+        raise UsageError("--format gives the format of stdin ('-'); a file's format is "
+                         "its extension")
+    jobs = output_plan(args.inputs, args.output, _encode_name, file_output=True)
+    _check_json_and_stdout(args, jobs)
+    params = _encode_params(args)
+    quality = args.quality if args.quality is not None else args.json
+
+    def encode_one(job: Job, progress: Progress) -> Result:
+        return _encode_one(args, job, progress, params, quality)
+
+    return run_each(args, "encode", jobs, encode_one)
+
+
+def _encode_one(args, job: Job, progress: Progress, params: dict, quality: bool) -> Result:
+    from . import codec, metrics
+    from .io._atomic import atomic_path
+
+    out = job.output
+    times: dict = {}
+    t_start = time.perf_counter()
+    if out == STDIO:
+        check_stdout()
+    else:
+        if Path(out).is_dir():
+            raise UsageError(f"{out} is a folder; end it with / to write into it")
+        refuse_existing(out, args.force)  # before minutes of encoding
+    with progress.step("read"), timed(times, "read_s"):
+        anim, input_bytes = read_animation(job.input, args.format, **read_options(args))
+    stats: dict = {}
+    q = None
+
+    def work() -> bytes:
+        nonlocal q
+        with progress.step("encode"), timed(times, "encode_s"):
+            data = codec.encode(anim, progress=progress.bar, stats=stats, **params)
+        if quality:
+            with progress.step("quality"), timed(times, "quality_s"):
+                back = codec.decode(data, progress=progress.bar)
+                q = _quality(anim, back, len(data))
+        return data
+
+    if out == STDIO:
+        data = work()
+        with progress.step("write"), timed(times, "write_s"):
+            write_output_bytes(data)
+    else:
+        # The temporary output exists from the start: an interrupted encode leaves none.
+        with atomic_path(out, force=args.force) as tmp:
+            data = work()
+            with progress.step("write"), timed(times, "write_s"):
+                tmp.write_bytes(data)
+    times["total_s"] = time.perf_counter() - t_start
+
+    raw = int(anim.vertices.size * 4 + anim.faces.size * 4)
+    bpvf = metrics.bpvf(len(data), anim.n_frames, anim.n_vertices)
+    record = {
+        "frames": anim.n_frames, "vertices": anim.n_vertices, "faces": anim.n_faces,
+        "input_bytes": input_bytes, "raw_bytes": raw, "bytes": len(data), "bpvf": bpvf,
+        "ratio": raw / len(data),
+        "params": _chosen_params(params, stats),
+        "times": times,
+    }
+    if q is not None:
+        record["quality"] = q
+    line = (f"{display_name(job.input)} -> {display_name(out, output=True)}: {len(data)} "
+            f"bytes, {bpvf:.3f} bpvf, {_plural(stats['clusters'], 'cluster')} x "
+            f"{max(stats['bases'])} bases, "
+            f"{anim.n_frames} frames x {anim.n_vertices} vertices; encoded in "
+            f"{times['encode_s']:.2f} s (read {times['read_s']:.2f} s)" + _quality_text(q))
+    return Result(record, line)
+
+
+# --------------------------------------------------------------------------- decode
+
+
+def _decode_name(fmt: str):
+    def name(path: str) -> str:
+        if not path.lower().endswith(".smsh") or len(path) <= 5:
+            raise UsageError(f"{path}: not a .smsh name, so no default output name; "
+                             "give -o FILE")
+        return Path(path).name[:-5] + "." + fmt
+    return name
 
 
 def _cmd_decode(args) -> int:
-    from . import codec, io
+    from . import io
 
-    data = _read_stream(args.input)
+    fmt = args.format or "npz"
+    jobs = output_plan(args.inputs, args.output, _decode_name(fmt), file_output=False)
+    _check_json_and_stdout(args, jobs)
+    if any(j.output == STDIO for j in jobs):
+        check_pipe_format(fmt, "the output")
+    named = [j.output for j in jobs if j.output == args.output and j.output != STDIO]
+    if args.format and named and (io.format_of(named[0], for_writing=True)
+                                  != io.format_of(f"x.{fmt}", for_writing=True)):
+        raise UsageError(f"--format {fmt} contradicts the output name {named[0]}")
     frames = _parse_frames(args.frames) if args.frames else None
-    t0 = time.perf_counter()
-    anim = codec.decode(data, frames=frames, progress=not args.quiet)
-    t_dec = time.perf_counter() - t0
-    io.write(args.output, anim, force=args.force)
-    if not args.quiet:
-        bpvf = 8.0 * len(data) / (anim.n_frames * anim.n_vertices)
-        print(f"{args.output}: {anim.n_frames} frames x {anim.n_vertices} vertices from "
-              f"{len(data)} bytes ({bpvf:.3f} bpvf); decoded in {t_dec:.2f} s "
-              f"({1000 * t_dec / anim.n_frames:.1f} ms/frame)", file=sys.stderr)
-    return 0
+    originals: dict = {}
+
+    def decode_one(job: Job, progress: Progress) -> Result:
+        if args.original and "anim" not in originals:
+            with progress.step("read original"):
+                originals["anim"] = io.read(args.original, **read_options(args))
+        return _decode_one(args, job, progress, fmt, frames, originals.get("anim"))
+
+    return run_each(args, "decode", jobs, decode_one)
+
+
+def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | None,
+                original) -> Result:
+    from . import codec, metrics
+    from .animation import Animation
+
+    out = job.output
+    times: dict = {}
+    t_start = time.perf_counter()
+    if out == STDIO:
+        check_stdout()
+    else:
+        refuse_existing(out, args.force)  # before the decode, not after
+    with progress.step("read"), timed(times, "read_s"):
+        data = read_input_bytes(job.input)
+    with progress.step("decode"), timed(times, "decode_s"):
+        anim = codec.decode(data, frames=frames, progress=progress.bar)
+    info = codec.stream_info(data)
+    q = None
+    if original is not None:
+        with progress.step("quality"), timed(times, "quality_s"):
+            sel = original.vertices if frames is None else original.vertices[frames]
+            q = _quality(Animation(sel, original.faces), anim, len(data))
+    with progress.step("write"), timed(times, "write_s"):
+        out_bytes = write_animation(out, anim, fmt, force=args.force)
+    times["ms_per_frame"] = 1000.0 * times["decode_s"] / anim.n_frames
+    times["total_s"] = time.perf_counter() - t_start
+
+    bpvf = metrics.bpvf(len(data), info["frames"], info["vertices"])
+    record = {
+        "frames": anim.n_frames, "stream_frames": info["frames"],
+        "vertices": anim.n_vertices, "faces": anim.n_faces,
+        "bytes": len(data), "bpvf": bpvf, "output_bytes": out_bytes,
+        "params": {"version": info["version"], "clusters": len(info["clusters"]),
+                   "bases": [c["bases"] for c in info["clusters"]],
+                   "keyframe": info["keyframe"], "decoder": info["decoder"]},
+        "times": times,
+    }
+    if q is not None:
+        record["quality"] = q
+    line = (f"{display_name(job.input)} -> {display_name(out, output=True)}: "
+            f"{anim.n_frames} frames x {anim.n_vertices} vertices from {len(data)} bytes "
+            f"({bpvf:.3f} bpvf); decoded in {times['decode_s']:.2f} s "
+            f"({times['ms_per_frame']:.1f} ms/frame)" + _quality_text(q))
+    return Result(record, line)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
+from ..cli_base import progress_enabled
 from ..errors import UsageError
 
 
@@ -46,7 +47,8 @@ def _cmd_rd(args) -> int:
     quiet = bool(getattr(args, "quiet", False))
     t0 = time.perf_counter()
     path = run_rd(args.inputs, args.output, quick=args.quick, keep=args.keep, codecs=codecs,
-                  progress=not quiet, timeout_s=args.timeout, budget_s=args.budget)
+                  progress=progress_enabled(args), timeout_s=args.timeout,
+                  budget_s=args.budget)
     rows = read_rows(path)
     failed = [r for r in rows if r["error"]]
     if not quiet:

@@ -18,7 +18,7 @@ from ..spectral import SpectralBasis
 from ..transfer import DeformationTransfer
 from .isolated import isolated_vertices, read_isolated
 from .metadata import read_metadata
-from .parallel import run_tasks
+from .parallel import progress_bar, run_tasks
 from .params import (
     ClusterInfo,
     DecoderFlags,
@@ -273,8 +273,9 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
     frames : slice, range or sequence of int, optional
         Decode only these frames (random access: only the clusters that hold them are
         decoded, and only these frames of them). Default: all.
-    progress : bool
-        Show a progress bar over the clusters.
+    progress : bool or callable
+        Show a progress bar over the clusters (see
+        :func:`~spectramesh.codec.parallel.progress_bar`).
     workers : int, optional
         Processes for the per-cluster work (default: the usable cores); the result is
         the same whatever the count.
@@ -299,11 +300,7 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
     labels = dec.stream.labels
     jobs = [j for j in range(len(dec.stream.clusters)) if np.isin(want, dec.stream.clusters[
         j].frames).any()] if frames is not None else list(range(len(dec.stream.clusters)))
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(desc="decode", total=len(jobs), leave=False, unit="cluster")
+    bar = progress_bar(progress, "decode", len(jobs))
     tasks = [dec.cluster_task(j) + ((None if frames is None else want[labels[want] == j]),)
              for j in jobs]
     results = run_tasks(_guarded_cluster, tasks, workers, progress=bar.update if bar else None)

@@ -18,7 +18,7 @@ from ..spectral import EigenSolverError, SpectralBasis
 from ..transfer import DeformationTransfer
 from .isolated import isolated_vertices, write_isolated
 from .metadata import write_metadata
-from .parallel import run_tasks
+from .parallel import progress_bar, run_tasks
 from .params import (
     ClusterInfo,
     DecoderFlags,
@@ -31,14 +31,6 @@ from .params import (
     write_clusters,
     write_params,
 )
-
-
-def _bar(enabled: bool, desc: str, total: int):
-    if not enabled:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(desc=desc, total=total, leave=False, unit="cluster")
 
 
 def encode_cluster(K, F, Y, k_req: int, mass: str, coef_step: float, tilt: float,
@@ -114,8 +106,9 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
     animation : Animation
         ``vertices (F,V,3)``, ``faces (T,3)``; any connectivity (boundaries, several
         components, non-manifold edges, unreferenced vertices) is accepted.
-    progress : bool
-        Show a progress bar over the clusters.
+    progress : bool or callable
+        Show a progress bar over the clusters (see
+        :func:`~spectramesh.codec.parallel.progress_bar`).
     stats : dict, optional
         Filled with what the encoder chose (clusters, bases, bytes per section, times).
     workers : int, optional
@@ -174,7 +167,7 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
         coded = frames[frames != key]
         tasks.append((K_hat[j], F, Y[coded], k_req, p.mass, p.coef_step, p.step_tilt,
                       int(p.decoder)))
-    bar = _bar(progress, "encode", J)
+    bar = progress_bar(progress, "encode", J)
     results = run_tasks(encode_cluster, tasks, workers, progress=bar.update if bar else None)
     if bar:
         bar.close()

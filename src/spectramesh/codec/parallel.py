@@ -37,6 +37,29 @@ def _pinned(fn: Callable, args: tuple):
         return fn(*args)
 
 
+def progress_bar(progress, desc: str, total: int):
+    """Return the progress bar that a ``progress=`` argument asks for, or None.
+
+    Parameters
+    ----------
+    progress : bool or callable
+        False: no bar. True: a tqdm bar on stderr, cleared when done. A callable
+        ``(desc, total) -> bar`` makes the bar itself (the command line draws its own
+        status line this way); the bar needs ``update()`` and ``close()``.
+    desc : str
+        What is being counted (``"encode"``, ``"decode"``).
+    total : int
+        How many tasks (clusters).
+    """
+    if not progress:
+        return None
+    if callable(progress):
+        return progress(desc, total)
+    from tqdm import tqdm
+
+    return tqdm(desc=desc, total=total, leave=False, unit="cluster")
+
+
 def run_tasks(fn: Callable, tasks: Sequence[tuple], workers: int | None = None,
               progress=None) -> list:
     """Return ``[fn(*t) for t in tasks]``, computed by ``workers`` processes.

@@ -1,0 +1,7 @@
+"""``python -m spectramesh``: the ``spectramesh`` command line."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
