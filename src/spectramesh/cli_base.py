@@ -291,14 +291,15 @@ class Job:
 
 
 def output_plan(inputs: Sequence[str], output: str | None,
-                default_name: Callable[[str], str], *, file_output: bool) -> list[Job]:
+                default_name: Callable[[str], str]) -> list[Job]:
     """Return the output of every input, named the way zstd names them.
 
     - No ``-o``: each output beside its input, named by ``default_name(input)``
       (stdin's output is stdout).
     - ``-o -``: stdout (one input only).
-    - Several inputs, or (for commands whose output is always a file) ``-o DIR/`` or an
-      existing folder: ``DIR/default_name(input)``; the folder is created if missing.
+    - Several inputs, ``-o DIR/`` or an existing folder: ``DIR/default_name(input)``; the
+      folder is created if missing. (So an existing folder is never replaced by an
+      output: an OBJ-sequence output takes a new name.)
     - Otherwise ``-o`` is the output's path.
 
     Parameters
@@ -308,8 +309,6 @@ def output_plan(inputs: Sequence[str], output: str | None,
         The ``-o`` argument.
     default_name : callable
         File name of an input's output; raises :class:`UsageError` when it has none.
-    file_output : bool
-        The output is always a file (so ``-o DIR`` can only mean "into DIR").
 
     Raises
     ------
@@ -327,7 +326,7 @@ def output_plan(inputs: Sequence[str], output: str | None,
     folder = None
     if output is not None and output != STDIO:
         ends_with_sep = output.endswith(("/", os.sep))
-        if several or (file_output and (ends_with_sep or Path(output).is_dir())):
+        if several or ends_with_sep or Path(output).is_dir():
             folder = Path(output)
             if folder.exists() and not folder.is_dir():
                 raise UsageError(f"-o {output}: with several inputs -o names a folder, and "
@@ -522,7 +521,9 @@ def run_each(args, command: str, jobs: Sequence[Job],
     codes = []
     as_json = bool(getattr(args, "json", False))
     for job in jobs:
-        progress = Progress(display_name(job.input), progress_enabled(args))
+        # The status line is short-lived and narrow: the file name says enough.
+        label = "stdin" if job.input == STDIO else Path(job.input).name or job.input
+        progress = Progress(label, progress_enabled(args))
         try:
             if job.error is not None:
                 raise job.error

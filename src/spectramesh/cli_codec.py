@@ -60,8 +60,9 @@ def register(sub) -> None:
         "stdout.")
     s.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="animation file, OBJ folder, glob or archive; '-' for stdin")
-    _add_output_options(s, "output file ('-' for stdout), or folder (several inputs, or "
-                           "a name ending in /); default: INPUT's name with .smsh, beside it")
+    _add_output_options(s, "output file ('-' for stdout), or a folder to write into "
+                           "(several inputs, a name ending in /, an existing folder); "
+                           "default: INPUT's name with .smsh, beside it")
     s.add_argument("--format", choices=PIPE_FORMATS, metavar="EXT",
                    help="format of the animation on stdin (default npz): "
                    + ", ".join(PIPE_FORMATS))
@@ -90,9 +91,10 @@ def register(sub) -> None:
         description="Decompress each INPUT .smsh stream: walk.smsh -> walk.npz beside it "
         "(--format for another format), or as -o says. '-' reads stdin and writes stdout.")
     s.add_argument("inputs", nargs="+", metavar="INPUT", help=".smsh stream; '-' for stdin")
-    _add_output_options(s, "output animation, format by extension ('-' for stdout; a "
-                           "name without extension is an OBJ folder), or folder for several "
-                           "inputs; default: INPUT's name with the --format extension")
+    _add_output_options(s, "output animation, format by extension ('-' for stdout, a "
+                           "new name without extension for an OBJ folder), or a folder to "
+                           "write into (several inputs, a name ending in /, an existing "
+                           "folder); default: INPUT's name with the --format extension")
     s.add_argument("--format", choices=DECODE_FORMATS, metavar="EXT",
                    help="format of outputs that -o does not name (stdout, default names): "
                    + ", ".join(DECODE_FORMATS) + " (default npz)")
@@ -177,7 +179,7 @@ def _cmd_encode(args) -> int:
     if args.format and STDIO not in args.inputs:
         raise UsageError("--format gives the format of stdin ('-'); a file's format is "
                          "its extension")
-    jobs = output_plan(args.inputs, args.output, _encode_name, file_output=True)
+    jobs = output_plan(args.inputs, args.output, _encode_name)
     _check_json_and_stdout(args, jobs)
     params = _encode_params(args)
     quality = args.quality if args.quality is not None else args.json
@@ -198,8 +200,6 @@ def _encode_one(args, job: Job, progress: Progress, params: dict, quality: bool)
     if out == STDIO:
         check_stdout()
     else:
-        if Path(out).is_dir():
-            raise UsageError(f"{out} is a folder; end it with / to write into it")
         refuse_existing(out, args.force)  # before minutes of encoding
     with progress.step("read"), timed(times, "read_s"):
         anim, input_bytes = read_animation(job.input, args.format, **read_options(args))
@@ -263,7 +263,7 @@ def _cmd_decode(args) -> int:
     from . import io
 
     fmt = args.format or "npz"
-    jobs = output_plan(args.inputs, args.output, _decode_name(fmt), file_output=False)
+    jobs = output_plan(args.inputs, args.output, _decode_name(fmt))
     _check_json_and_stdout(args, jobs)
     if any(j.output == STDIO for j in jobs):
         check_pipe_format(fmt, "the output")
