@@ -143,6 +143,7 @@ def test_output_plan(tmp_path):
     assert output_plan(["a.npz"], "x.smsh", _name(".smsh"))[0].output == "x.smsh"
     assert output_plan(["a.npz"], STDIO, _name(".smsh"))[0].output == STDIO
     assert output_plan([STDIO], None, _name(".smsh"))[0].output == STDIO
+    assert isinstance(output_plan([STDIO], f"{d}/", _name(".smsh"))[0].error, UsageError)
     # A folder: several inputs, a trailing slash, or an existing folder; created if missing.
     jobs = output_plan(["p/a.npz", "q/b.npz"], f"{d}/new", _name(".smsh"))
     assert [j.output for j in jobs] == [f"{d}/new/a.smsh", f"{d}/new/b.smsh"]

@@ -61,7 +61,8 @@ def add_global_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
                    help="errors only: no progress bar, no summary line")
     g.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS,
-                   help="also print the chosen parameters and the time of each step")
+                   help="also print the parameters used and the time of each step "
+                   "(encode, decode)")
     g.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show the traceback of an error")
 
@@ -337,6 +338,9 @@ def output_plan(inputs: Sequence[str], output: str | None,
             jobs.append(Job(inp, STDIO))
         elif output is not None and folder is None:
             jobs.append(Job(inp, output))
+        elif inp == STDIO:
+            jobs.append(Job(inp, None, UsageError("stdin has no name to give its output in "
+                                                  f"{output}; name it: -o FILE")))
         else:
             try:
                 name = default_name(inp)
