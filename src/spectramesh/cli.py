@@ -19,11 +19,10 @@ import numpy as np
 from . import __version__
 from .cli_base import (
     Parser,
-    Progress,
     add_json_option,
     error_line,
     json_default,
-    progress_enabled,
+    progress_for,
     say,
 )
 from .cli_base import add_read_options as _add_read_options
@@ -93,7 +92,7 @@ def _cmd_info(args) -> int:
                 "note": "not an animation format spectramesh reads"}
         _emit(info, args.json, [f"{path}: {info['bytes']} bytes, not an animation"])
         return 0
-    with _progress(args, str(path)).step("read"):
+    with progress_for(args, str(path)).step("read"):
         anim = io.read(path, **_read_options(args))
     info = {"path": str(path), "format": fmt, **animation_summary(anim)}
     _emit(info, args.json, _info_lines(info))
@@ -128,7 +127,7 @@ def _cmd_convert(args) -> int:
     from . import io
 
     t0 = time.perf_counter()
-    progress = _progress(args, args.input)
+    progress = progress_for(args, args.input)
     with progress.step("read"):
         anim = io.read(args.input, **_read_options(args))
     with progress.step("write"):
@@ -136,10 +135,6 @@ def _cmd_convert(args) -> int:
     say(args, f"{args.input} -> {args.output}: {anim.n_frames} frames, {anim.n_vertices} "
         f"vertices, {anim.n_faces} faces ({time.perf_counter() - t0:.2f} s)")
     return 0
-
-
-def _progress(args, label: str) -> Progress:
-    return Progress(label, progress_enabled(args))
 
 
 # --------------------------------------------------------------------------- eval
@@ -182,7 +177,7 @@ def evaluate(original, decoded, *, stream_bytes: int | None = None, neighbours="
 def _cmd_eval(args) -> int:
     from . import io
 
-    progress = _progress(args, args.decoded)
+    progress = progress_for(args, args.decoded)
     with progress.step("read"):
         original = io.read(args.original, **_read_options(args))
         decoded = io.read(args.decoded, **_read_options(args))

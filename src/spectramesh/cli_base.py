@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import OutputExistsError, SpectrameshError, UsageError
+from .errors import InputError, OutputExistsError, SpectrameshError, UsageError
 
 #: ``-`` names stdin (as an input) or stdout (as ``-o``).
 STDIO = "-"
@@ -219,6 +219,9 @@ class Progress:
             return
         from tqdm import tqdm
 
+        # No tqdm monitor thread: encode and decode fork worker processes, and a fork
+        # should not copy a thread that may hold a lock.
+        tqdm.monitor_interval = 0
         desc = f"{self.label}: {self._step}" if self._step else self.label
         fmt = None if total else "{desc} [{elapsed}]"
         self._tqdm = tqdm(desc=desc, total=total, unit=unit or "it", leave=False,
@@ -245,6 +248,12 @@ class _StepBar:
     def close(self) -> None:
         if self._owner._tqdm is self._bar:
             self._owner._open(None, None)
+
+
+def progress_for(args, path: str) -> Progress:
+    """The status line of the input ``path`` (by its file name: the line is narrow)."""
+    label = "stdin" if path == STDIO else Path(path).name or str(path)
+    return Progress(label, progress_enabled(args))
 
 
 @contextlib.contextmanager
@@ -436,7 +445,13 @@ def read_animation(path: str, fmt: str | None, **options):
         with tempfile.TemporaryDirectory(prefix="spectramesh-stdin-") as tmp:
             p = Path(tmp) / f"stdin.{fmt or 'npz'}"
             p.write_bytes(data)
-            return io.read(p, **options), len(data)
+            try:
+                return io.read(p, **options), len(data)
+            except InputError as exc:
+                # Say "stdin", not the temporary file's name, and what may be wrong.
+                message = str(exc).replace(str(p), "stdin")
+                hint = "" if fmt else " (if stdin is not .npz, give its --format)"
+                raise type(exc)(message + hint) from None
     anim = io.read(path, **options)
     return anim, input_size(path)
 
@@ -525,9 +540,7 @@ def run_each(args, command: str, jobs: Sequence[Job],
     codes = []
     as_json = bool(getattr(args, "json", False))
     for job in jobs:
-        # The status line is short-lived and narrow: the file name says enough.
-        label = "stdin" if job.input == STDIO else Path(job.input).name or job.input
-        progress = Progress(label, progress_enabled(args))
+        progress = progress_for(args, job.input)
         try:
             if job.error is not None:
                 raise job.error

@@ -182,6 +182,9 @@ def _cmd_encode(args) -> int:
     jobs = output_plan(args.inputs, args.output, _encode_name)
     _check_json_and_stdout(args, jobs)
     params = _encode_params(args)
+    from .codec import EncodeParams
+
+    EncodeParams(**params).check()  # a bad setting is one usage error, not one per input
     quality = args.quality if args.quality is not None else args.json
 
     def encode_one(job: Job, progress: Progress) -> Result:
