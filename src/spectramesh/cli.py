@@ -2,7 +2,9 @@
 
 Every failure is one line on stderr and a distinct exit code (see
 :mod:`spectramesh.errors`): 2 usage, 3 bad input, 4 corrupt stream, 1 internal.
-``--debug`` shows the traceback.
+``--debug`` shows the traceback. What the commands share (global options, the loop over
+several inputs, JSON records, progress, output names) is in :mod:`spectramesh.cli_base`;
+``encode`` and ``decode`` in :mod:`spectramesh.cli_codec`.
 """
 
 from __future__ import annotations
