@@ -5,7 +5,7 @@ of each cluster (format 1.1) and the plan chosen by rate control
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from ..spectral import EigenSolverError, SpectralBasis
 from ..transfer import DeformationTransfer
 from .isolated import isolated_vertices, write_isolated
 from .metadata import write_metadata
-from .parallel import run_tasks
+from .parallel import progress_bar, run_tasks
 from .params import (
     DEFAULT_COEF_STEP,
     DEFAULT_KEYFRAME_BITS,
@@ -42,14 +42,6 @@ from .params import (
     write_params,
     write_tools,
 )
-
-
-def _bar(enabled: bool, desc: str, total: int):
-    if not enabled:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(desc=desc, total=total, leave=False, unit="cluster")
 
 
 def encode_cluster(K, F, Y, k_req: int, mass: str, coef_step: float, tilt: float,
@@ -392,12 +384,6 @@ def fixed_plan(prep: Prepared, p: EncodeParams) -> Plan:
                 True if p.align is None else bool(p.align))
 
 
-def _bar(enabled: bool, desc: str, total: int):
-    if not enabled:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(desc=desc, total=total, leave=False, unit="cluster")
 
 
 def encode(animation: Animation, *, progress: bool = False, stats: dict | None = None,
@@ -409,8 +395,9 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
     animation : Animation
         ``vertices (F,V,3)``, ``faces (T,3)``; any connectivity (boundaries, several
         components, non-manifold edges, unreferenced vertices) is accepted.
-    progress : bool
-        Show a progress bar over the clusters.
+    progress : bool or callable
+        Show a progress bar over the clusters (see
+        :func:`~spectramesh.codec.parallel.progress_bar`).
     stats : dict, optional
         Filled with what the encoder chose (the plan, clusters, bases, bytes, times and,
         with rate control, the target and the quality reached).
@@ -444,6 +431,8 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
         data, report = encode_plan(prep, plan, p, workers=workers, progress=progress)
     if stats is not None:
         stats.update(report)
+        if report.get("ranks") and plan.rank is None:
+            plan = replace(plan, rank=max(report["ranks"]))
         stats.update(plan=plan.describe(), encode_s=time.perf_counter() - t_start,
                      bytes=len(data))
     return data
@@ -493,7 +482,7 @@ def encode_plan(prep: Prepared, plan: Plan, p: EncodeParams, *, workers: int | N
     fn = {ClusterTool.PREDICTIVE: encode_cluster,
           ClusterTool.SPECTRAL_PCA: encode_cluster_spectral,
           ClusterTool.VERTEX_PCA: encode_cluster_vertex}[tool]
-    bar = _bar(progress, "encode", J)
+    bar = progress_bar(progress, "encode", J)
     results = run_tasks(fn, tasks, workers, progress=bar.update if bar else None)
     if bar:
         bar.close()
@@ -529,6 +518,11 @@ def encode_plan(prep: Prepared, plan: Plan, p: EncodeParams, *, workers: int | N
                            infos, coef_payloads)
     report = dict(clusters=J, bases=ks if tool.spectral else None,
                   bases_requested=plan.bases, medoids=clustering.medoids.tolist())
+    if tool != ClusterTool.PREDICTIVE:
+        from ..coding.trajectory import block_header
+
+        report["ranks"] = [block_header(c)["rank"] if c else 0 for c in coef_payloads]
+        plan = replace(plan, rank=max(report["ranks"]))
     if want_frames:
         report.update(Y=Y, Y_hat=Y_hat)
     return data, report

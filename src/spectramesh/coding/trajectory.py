@@ -375,13 +375,17 @@ def encode_block(Z, shape: BlockShape, *, rank: int, step: float, weight_steps=N
     E_hat = np.zeros((cols, r))
     E_hat[:, live] = IE[:, live] * (q / scale[live])
     A = np.zeros((rows, r))
+    live &= (IE != 0).any(axis=0)  # a column quantised to zero carries nothing
     if live.any():
         # least squares by the normal equations: the quantised columns stay nearly
         # orthogonal, so G is well conditioned (a QR of cols x r would be 20x slower)
         El = E_hat[:, live]
         G = El.T @ El
         G[np.diag_indices_from(G)] *= 1.0 + 1e-12
-        A[:, live] = np.linalg.solve(G, El.T @ M.T).T
+        try:
+            A[:, live] = np.linalg.solve(G, El.T @ M.T).T
+        except np.linalg.LinAlgError:  # dependent quantised columns: least squares
+            A[:, live] = np.linalg.lstsq(El, M.T, rcond=None)[0].T
     rs = _row_steps(shape, layout, [q] * _n_row_bands(shape) if weight_steps is None
                     else weight_steps)
     x = A / rs[:, None]
