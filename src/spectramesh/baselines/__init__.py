@@ -8,7 +8,8 @@ meshopt        meshoptimizer's vertex codec on quantised per-frame deltas, defla
 shape_pca      shape-space PCA (Alexa & Müller 2000), rigid motion removed first
 coddyac        trajectory-space PCA with parallelogram-predicted coefficients (CoDDyaC)
 dynapack       uniform quantisation + ELP space-time prediction (Dynapack)
-spectramesh    this project's codec
+spectramesh    this project's codec, fixed parameters swept (clusters, bases, step)
+spectramesh_auto  this project's codec with rate control, KG targets swept
 =============  ==========================================================================
 
 Each ``encode(animation, **params) -> bytes`` writes a complete stream (faces in order and
@@ -24,12 +25,12 @@ from .draco import DracoPerFrame
 from .dynapack import Dynapack
 from .meshopt_codec import MeshoptDeltas
 from .pca import ShapePCA, TrajectoryPCA
-from .spectramesh_codec import Spectramesh
+from .spectramesh_codec import Spectramesh, SpectrameshAuto
 
 #: every benchmarked codec by name, in the order tables and plots list them
 CODECS: dict[str, type[Codec]] = {
-    c.name: c for c in (Spectramesh, DracoPerFrame, MeshoptDeltas, ShapePCA, TrajectoryPCA,
-                        Dynapack)
+    c.name: c for c in (Spectramesh, SpectrameshAuto, DracoPerFrame, MeshoptDeltas, ShapePCA,
+                        TrajectoryPCA, Dynapack)
 }
 
 
@@ -44,4 +45,4 @@ def get_codec(name: str) -> Codec:
 
 
 __all__ = ["CODECS", "CODEC_IDS", "Codec", "DracoPerFrame", "Dynapack", "MeshoptDeltas",
-           "ShapePCA", "Spectramesh", "TrajectoryPCA", "get_codec"]
+           "ShapePCA", "Spectramesh", "SpectrameshAuto", "TrajectoryPCA", "get_codec"]

@@ -101,3 +101,27 @@ class Spectramesh(Codec):
                     chosen.append(i)
             pts = [pts[i] for i in sorted(chosen)]
         return [{"clusters": c, "bases": b, "coef_step": s} for c, b, s in pts]
+
+
+#: KG targets (%) of the "spectramesh auto" sweep: from the streaming end (a few %) to
+#: near-lossless, so that every baseline's curve has a common range with it.
+AUTO_TARGETS = (6.0, 3.0, 1.5, 0.8, 0.5, 0.3, 0.15, 0.07)
+AUTO_TARGETS_QUICK = (2.0, 0.5)
+
+
+class SpectrameshAuto(Spectramesh):
+    """spectramesh with rate control: the encoder picks tool, clusters, bases, rank and
+    steps for each requested KG (``spectramesh.encode(animation, target_kg=X)``)."""
+
+    name = "spectramesh_auto"
+    label = "spectramesh auto"
+    reference = "Chen et al., with this project's trajectory tools and rate control"
+    leaves_out = ("This project's codec with rate control: the tool (trajectory PCA of "
+                  "the spectral coefficients with deformation transfer, or of the vertex "
+                  "positions), clusters, bases, rank and steps are chosen per target.")
+
+    def sweep(self, quick: bool = False, animation=None, budget_s: float | None = None,
+              ) -> list[dict]:
+        """KG targets from a few percent to 0.07 % (quick: 2 % and 0.5 %)."""
+        targets = AUTO_TARGETS_QUICK if quick else AUTO_TARGETS
+        return [{"target_kg": t} for t in targets]

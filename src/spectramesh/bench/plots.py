@@ -24,6 +24,7 @@ CHARTS = {
 }
 _STYLE = {
     "spectramesh": ("tab:red", "o"),
+    "spectramesh_auto": ("black", "*"),
     "draco": ("tab:blue", "s"),
     "meshopt": ("tab:cyan", "D"),
     "shape_pca": ("tab:green", "^"),

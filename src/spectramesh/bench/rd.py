@@ -90,7 +90,7 @@ def plan(inputs, *, quick: bool = False, codecs=None, keep_dir=None,
         for name in names:
             codec = get_codec(name)
             kw = {}
-            if budget_s is not None and name == "spectramesh":
+            if budget_s is not None and name in OWN:
                 kw["budget_s"] = budget_s
             for params in codec.sweep(quick, anim, **kw):
                 keep = (str(Path(keep_dir) / f"{seq}__{name}__{point_name(params)}.npz")
@@ -182,16 +182,25 @@ def read_rows(path) -> list[dict]:
     return out
 
 
-def bd_rows(rows: list[dict], test: str = "spectramesh") -> list[dict]:
-    """Return the BD-rate of ``test`` against every other codec, per sequence and metric."""
+#: The codecs of this project: each is the test of a BD-rate table, never an anchor of
+#: the other's.
+OWN = ("spectramesh", "spectramesh_auto")
+
+
+def bd_rows(rows: list[dict], test: str | None = None) -> list[dict]:
+    """Return the BD-rate of ``test`` (default: each of :data:`OWN` present) against
+    every baseline, per sequence and metric."""
     from .bdrate import bd_rate
 
+    if test is None:
+        present = [t for t in OWN if any(r["codec"] == t for r in rows)]
+        return [x for t in present for x in bd_rows(rows, t)]
     out = []
     good = [r for r in rows if not r.get("error")]
     for seq in dict.fromkeys(r["sequence"] for r in rows):
         mine = [r for r in good if r["sequence"] == seq]
         t = [r for r in mine if r["codec"] == test]
-        for anchor in dict.fromkeys(r["codec"] for r in mine if r["codec"] != test):
+        for anchor in dict.fromkeys(r["codec"] for r in mine if r["codec"] not in OWN):
             a = [r for r in mine if r["codec"] == anchor]
             for metric in METRICS:
                 if not t:

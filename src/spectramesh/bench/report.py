@@ -102,20 +102,22 @@ def markdown_section(results, link_base=None) -> str:
         "",
     ]
     seqs = list(dict.fromkeys(r["sequence"] for r in rows))
-    if bd:
-        out += ["#### BD-rate of spectramesh against each baseline", "",
+    notes: list[str] = []
+    for test in dict.fromkeys(r.get("test", "spectramesh") for r in bd):
+        tbd = [r for r in bd if r.get("test", "spectramesh") == test]
+        out += [f"#### BD-rate of {_label(test)} against each baseline", "",
                 "Bjøntegaard delta rate (piecewise-cubic interpolation of log-rate over "
                 "log-distortion, on the common range of each pair's Pareto fronts). "
-                "Negative: spectramesh needs that much less rate for the same error.", ""]
+                f"Negative: {_label(test)} needs that much less rate for the same error.",
+                ""]
         out.append("| sequence | against | " + " | ".join(
             f"BD-rate on {_METRIC_TITLE[k]}" for k in METRICS) + " |")
         out.append("|---|---|" + "---|" * len(METRICS))
-        notes: list[str] = []
         for seq in seqs:
-            for anchor in dict.fromkeys(r["anchor"] for r in bd if r["sequence"] == seq):
+            for anchor in dict.fromkeys(r["anchor"] for r in tbd if r["sequence"] == seq):
                 cells = []
                 for metric in METRICS:
-                    hit = [r for r in bd if r["sequence"] == seq and r["anchor"] == anchor
+                    hit = [r for r in tbd if r["sequence"] == seq and r["anchor"] == anchor
                            and r["metric"] == metric]
                     if not hit:
                         cells.append("—")
@@ -128,9 +130,11 @@ def markdown_section(results, link_base=None) -> str:
                         cells.append(f"{r['bd_rate_percent']:+.1f} %")
                 out.append(f"| {seq} | {_label(anchor)} | " + " | ".join(cells) + " |")
         out.append("")
-        for i, n in enumerate(notes, 1):
-            out.append(f"[{i}] {n}  ")
+    for i, n in enumerate(notes, 1):
+        out.append(f"[{i}] {n}  ")
+    if notes:
         out.append("")
+    out += requested_reached(rows)
     for seq in seqs:
         mine = [r for r in rows if r["sequence"] == seq]
         fr = next((r for r in mine if r.get("frames")), {})
@@ -167,8 +171,31 @@ def markdown_section(results, link_base=None) -> str:
             out.append("")
     out += ["#### What each baseline leaves out", ""]
     for name, cls in CODECS.items():
-        if name == "spectramesh":
+        if name in ("spectramesh", "spectramesh_auto"):
             continue
         out.append(f"- **{cls.label}** (`{name}`; {cls.reference}). {cls.leaves_out}")
     out.append("")
     return "\n".join(out)
+
+
+def requested_reached(rows: list[dict]) -> list[str]:
+    """The table of rate control: each target asked for against what the stream reached."""
+    auto = [r for r in rows if r["codec"] == "spectramesh_auto" and not r.get("error")]
+    if not auto:
+        return []
+    out = ["#### Rate control: requested against reached", "",
+           "Each `spectramesh auto` point asks for a KG target; reached is measured on the "
+           "decoded stream. In the window: within [0.85 X, X].", "",
+           "| sequence | requested KG % | reached KG % | reached / requested | in window | "
+           "bpvf | encode s |", "|---|---|---|---|---|---|---|"]
+    for r in auto:
+        p = r["params"] if isinstance(r["params"], dict) else json.loads(r["params"])
+        want = p.get("target_kg")
+        if want is None:
+            continue
+        ratio = r["kg"] / want
+        ok = "yes" if 0.85 <= ratio <= 1.0 + 1e-9 else "no"
+        out.append(f"| {r['sequence']} | {_g(want)} | {_g(r['kg'])} | {ratio:.3f} | {ok} | "
+                   f"{_g(r['bpvf'])} | {_g(r['encode_s'], 3)} |")
+    out.append("")
+    return out
