@@ -51,9 +51,9 @@ def coded(anim):
     return out
 
 
-def test_registry_has_the_six_codecs():
-    assert list(CODECS) == ["spectramesh", "draco", "meshopt", "shape_pca", "coddyac",
-                            "dynapack"]
+def test_registry_has_the_own_codecs_and_five_baselines():
+    assert list(CODECS) == ["spectramesh", "spectramesh_auto", "draco", "meshopt",
+                            "shape_pca", "coddyac", "dynapack"]
     for name, cls in CODECS.items():
         c = get_codec(name)
         assert isinstance(c, Codec) and c.name == name

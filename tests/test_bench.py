@@ -123,9 +123,16 @@ def test_quick_run_writes_every_codec_and_the_plots(quick_run):
     meta = json.loads((out / "meta.json").read_text())
     assert meta["points"] == len(rows) and meta["failed"] == 0
     bd = list(csv.DictReader(open(out / "bdrate.csv")))
-    assert {b["anchor"] for b in bd} == set(CODECS) - {"spectramesh"}
+    assert {b["anchor"] for b in bd} == set(CODECS) - {"spectramesh", "spectramesh_auto"}
+    assert {b["test"] for b in bd} == {"spectramesh", "spectramesh_auto"}
     for b in bd:
         assert (b["bd_rate_percent"] != "") != (b["reason"] != "")
+    from spectramesh.bench.report import markdown_section
+
+    page = markdown_section(quick_run)
+    assert "BD-rate of spectramesh auto against each baseline" in page
+    table = page[page.index("Rate control: requested against reached"):]
+    assert table.count("| tiny |") == 2  # one row per target of the quick sweep
 
 
 def test_kept_outputs_match_an_independent_kg(tiny, quick_run):

@@ -434,7 +434,14 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
         if report.get("ranks") and plan.rank is None:
             plan = replace(plan, rank=max(report["ranks"]))
         stats.update(plan=plan.describe(), encode_s=time.perf_counter() - t_start,
-                     bytes=len(data))
+                     bytes=len(data), tool=plan.tool.name.lower())
+        # the settings actually used, under the names of EncodeParams
+        if plan.tool == ClusterTool.PREDICTIVE:
+            stats.update(coef_step=plan.step)
+        else:
+            stats.update(pca_step=plan.step, rank=plan.rank)
+        if plan.tool.spectral:
+            stats.update(keyframe_bits=plan.keyframe_bits)
     return data
 
 
