@@ -347,6 +347,8 @@ def search_step(cand: _Candidate, kind: str, target: float, fv: int, *,
             break
         if len(pts) >= 2:
             a, b = pts[-2], pts[-1]
+            if a.bytes == b.bytes and a.kg == b.kg:
+                break  # saturated: the step no longer changes anything
             da = np.log(b.metric(kind, fv)) - np.log(a.metric(kind, fv))
             dq = np.log(b.step) - np.log(a.step)
             if abs(dq) > 1e-9 and da * sign > 0.05 * abs(dq):
@@ -390,16 +392,33 @@ def land(cand: _Candidate, kind: str, target: float, fv: int, *,
         return q, ranks
 
     base, base_ranks = at(1.0, seed.step)
-    if base is not None and _better(kind, base, best, fv):
+    scale = 1.0
+    if base is None:
+        # infeasible at these ranks: fewer components for a size target, more for a
+        # quality target, until it is feasible or the rank cannot move
+        toward = 1.0 / RANK_GROWTH if kind == "bpvf" else RANK_GROWTH
+        prev_ranks, q0 = base_ranks, seed.step
+        for _ in range(6):
+            scale *= toward
+            cur, ranks = at(scale, q0)
+            if ranks == prev_ranks:
+                break
+            prev_ranks = ranks
+            if cur is not None:
+                base, base_ranks = cur, ranks
+                break
+            q0 = tried[-1].step
+    if base is None:
+        return best, tried
+    if _better(kind, base, best, fv):
         best = base
+    start_scale = scale
     for direction in (RANK_GROWTH, 1.0 / RANK_GROWTH):
-        scale, prev, prev_ranks = 1.0, base, base_ranks
+        scale, prev, prev_ranks = start_scale, base, base_ranks
         while True:
             scale *= direction
-            q0 = prev.step if prev is not None else seed.step
-            cur, ranks = at(scale, q0)
-            if ranks == prev_ranks or cur is None or prev is None or not _better(
-                    kind, cur, prev, fv):
+            cur, ranks = at(scale, prev.step)
+            if ranks == prev_ranks or cur is None or not _better(kind, cur, prev, fv):
                 if cur is not None and _better(kind, cur, best, fv):
                     best = cur
                 break
