@@ -438,31 +438,23 @@ def _spectral_bits(step: float, prep: Prepared) -> int:
     return int(np.clip(np.ceil(np.log2(extent / q + 1.0)) + 1, 6, 16))
 
 
-def candidates(prep: Prepared, p: EncodeParams, kind: str, target: float):
-    """Yield candidate builders, cheapest and most promising first (lazily: a spectral
-    candidate computes its bases only when it is reached)."""
-    need_lr = kind == "lr"
-    tools = [TOOL_NAMES[p.tool]] if p.tool != "auto" else [ClusterTool.VERTEX_PCA,
-                                                            ClusterTool.SPECTRAL_PCA]
-    aligns = [bool(p.align)] if p.align is not None else [True, False]
-    nf, n = prep.n_frames, prep.n_vertices
-    for tool in tools:
-        if tool == ClusterTool.VERTEX_PCA:
-            lay = _pca_layout(p.layout, tool)
-            for al in aligns:
-                yield lambda al=al, lay=lay: VertexCandidate(prep, p, need_lr, al, lay)
-        elif tool == ClusterTool.SPECTRAL_PCA:
-            K = default_bases(n) if p.bases is None else int(p.bases)
-            Js = [int(p.clusters)] if p.clusters is not None else sorted(
-                {1, min(nf, max(2, default_clusters(nf) // 2))})
-            lay = _pca_layout(p.layout, tool)
-            for J in Js:
-                yield ("spectral", J, K, lay)
+def _at_target(pt: Point, kind: str, target: float, fv: int) -> float:
+    """A probe's bytes moved along the typical slope to the target: to compare two
+    candidates from one evaluation each."""
+    m = pt.metric(kind, fv)
+    if kind == "bpvf":
+        return pt.kg * (m / target) ** (_SLOPE["kg"] / -_SLOPE["bpvf"])
+    return pt.bytes * (m / target) ** (-_SLOPE["bpvf"] / _SLOPE[kind])
 
 
 def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 progress: bool = False):
-    """Return ``(stream bytes, plan, report)`` for ``p``'s target (or the default one)."""
+    """Return ``(stream bytes, plan, report)`` for ``p``'s target (or the default one).
+
+    The stages: the vertex-domain tool (aligned or not: one probe each decides), then the
+    spectral tool with one cluster and, when that one fights its transfer floor (its
+    error falls little with a finer step) or misses, with more clusters.
+    """
     t0 = time.perf_counter()
     targets = p.targets or {"kg": DEFAULT_TARGET_KG}
     (kind, target), = targets.items()
@@ -470,51 +462,77 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         raise InputError("rate control chooses among the trajectory tools; the predictive "
                          "tool takes fixed parameters (clusters, bases, coef_step)")
     fv = prep.n_frames * prep.n_vertices
+    need_lr = kind == "lr"
     outcomes: list[Outcome] = []
-    best: Point | None = None
+    state = {"best": None, "closest": None}
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(desc="rate control", leave=False, unit="candidate")
-    vertex_best_step = None
-    closest: Point | None = None
-    for c in candidates(prep, p, kind, target):
+
+    def run(cand, start=None) -> Point | None:
         t = time.perf_counter()
-        if isinstance(c, tuple):
-            _, J, K, lay = c
-            # the vertex tool's step is a good start: the tools share the step's meaning
-            start = vertex_best_step
-            if p.keyframe_bits is not None:
-                bits = int(p.keyframe_bits)
-            else:
-                guess = start if start is not None else _Candidate(prep, p, False).start_step(
-                    kind, target)
-                bits = _spectral_bits(guess, prep)
-            try:
-                cand = SpectralCandidate(prep, p, kind == "lr", p.align is not False, J, K,
-                                         bits, lay)
-            except InputError:
-                continue
-        else:
-            cand = c()
-            start = None
         pt, tried = land(cand, kind, target, fv, start=start)
         for x in tried:
+            c = state["closest"]
             gap = abs(np.log(x.metric(kind, fv) / target))
-            if closest is None or gap < abs(np.log(closest.metric(kind, fv) / target)):
-                closest = x
+            if c is None or gap < abs(np.log(c.metric(kind, fv) / target)):
+                state["closest"] = x
         outcomes.append(Outcome(cand.name, pt, len(tried), time.perf_counter() - t,
                                 [(x.step, x.factor, x.bytes, x.kg, x.lr) for x in tried]))
-        if pt is not None and isinstance(cand, VertexCandidate) and (
-                vertex_best_step is None or _better(kind, pt, best, fv)):
-            vertex_best_step = pt.step
-        if pt is not None and _better(kind, pt, best, fv):
-            best = pt
+        if pt is not None and _better(kind, pt, state["best"], fv):
+            state["best"] = pt
         if bar:
             bar.update()
+        return pt
+
+    tools = [TOOL_NAMES[p.tool]] if p.tool != "auto" else [ClusterTool.VERTEX_PCA,
+                                                            ClusterTool.SPECTRAL_PCA]
+    nf, n = prep.n_frames, prep.n_vertices
+    vertex_step = None
+    if ClusterTool.VERTEX_PCA in tools:
+        lay = _pca_layout(p.layout, ClusterTool.VERTEX_PCA)
+        aligns = [bool(p.align)] if p.align is not None else [True, False]
+        cands = [VertexCandidate(prep, p, need_lr, al, lay) for al in aligns]
+        if len(cands) > 1:
+            q0 = cands[0].start_step(kind, target)
+            probes = [c.evaluate(q0, RANK_RULE_FACTOR) for c in cands]
+            score = [_at_target(x, kind, target, fv) for x in probes]
+            cands = [cands[int(np.argmin(score))]]
+        pt = run(cands[0])
+        vertex_step = pt.step if pt is not None else None
+    if ClusterTool.SPECTRAL_PCA in tools:
+        K = default_bases(n) if p.bases is None else int(p.bases)
+        lay = _pca_layout(p.layout, ClusterTool.SPECTRAL_PCA)
+        start = vertex_step
+        if p.keyframe_bits is not None:
+            bits = int(p.keyframe_bits)
+        else:
+            guess = start if start is not None else _Candidate(prep, p, False).start_step(
+                kind, target)
+            bits = _spectral_bits(guess, prep)
+        Js = [int(p.clusters)] if p.clusters is not None else [
+            1, min(nf, max(2, default_clusters(nf) // 2))]
+        for i, J in enumerate(dict.fromkeys(Js)):
+            try:
+                cand = SpectralCandidate(prep, p, need_lr, p.align is not False, J, K, bits,
+                                         lay)
+            except InputError:
+                continue
+            pt = run(cand, start)
+            if i + 1 < len(Js) and pt is not None:
+                # does a finer step still pay? if the error hardly falls, the transfer's
+                # floor is near: more clusters may pay, else they cannot
+                finer = cand.evaluate(pt.step / 3.0, 1.0, pt.ranks)
+                err = "kg" if kind == "bpvf" else kind
+                if finer.metric(err, fv) < 0.65 * pt.metric(err, fv):
+                    break
+            if pt is not None:
+                start = pt.step
     if bar:
         bar.close()
+    best, closest = state["best"], state["closest"]
     missed = best is None
     if missed:
         if closest is None:
