@@ -181,7 +181,11 @@ class VertexCandidate(_Candidate):
         kg, lr = self.quality(self.Y, Y_hat)
         plan = self.plan(step, r)
         return Point(step, factor, self.overhead + len(blk.data), kg, lr,
-                     build=lambda: (self._stream(plan, blk.data), plan), ranks=(r,))
+                     build=lambda: (self._stream(plan, blk.data), plan, kg, lr), ranks=(r,))
+
+
+#: Frames per cluster on which a spectral evaluation runs the transfer during the search.
+SUBSET_FRAMES = 24
 
 
 class SpectralCandidate(_Candidate):
@@ -210,7 +214,13 @@ class SpectralCandidate(_Candidate):
             C_key = basis.project(K)
             st = {"frames": frames, "key": key, "coded": coded, "K": K, "basis": basis,
                   "C_key": C_key, "bands": default_bands(basis.k),
-                  "scale": spectral_scale(K, F)}
+                  "scale": spectral_scale(K, F), "key_err2": 0.0, "key_lr": 0.0}
+            if key >= 0:  # the key frame decodes to the decoded key-frame
+                st["key_err2"] = float(((Y[key] - K) ** 2).sum())
+                if need_lr:
+                    from ..metrics import lr_error
+
+                    st["key_lr"] = float(lr_error(Y[key][None], K[None], F))
             if coded.size:
                 C = basis.project(Y[coded])
                 Z = np.ascontiguousarray((C - C_key).transpose(1, 2, 0))
@@ -246,18 +256,24 @@ class SpectralCandidate(_Candidate):
         return assemble_stream(self.prep, self.p, plan, self.motion_bytes, self.Y,
                                self.clustering.labels, self.key_bytes, infos, payloads)
 
-    def evaluate(self, step: float, factor: float = 1.0, ranks=None) -> Point:
+    def evaluate(self, step: float, factor: float = 1.0, ranks=None, *,
+                 full: bool = False) -> Point:
+        """One closed-loop evaluation. The transfer, the costly part, runs on up to
+        :data:`SUBSET_FRAMES` evenly spaced frames of each cluster unless ``full`` (the
+        error is then an unbiased estimate; the stream's bytes are exact either way, and
+        the stream itself is built from a full evaluation)."""
         flags = DecoderFlags(self.p.decoder)
-        Y_hat = np.empty_like(self.Y)
         infos, payloads, ranks_out, size = [], [], [], self.overhead
+        err2, lr_parts = 0.0, []
         for j, st in enumerate(self.states):
             basis = st["basis"]
-            if st["key"] >= 0:
-                Y_hat[st["key"]] = st["K"]
+            err2 += st["key_err2"]
+            lr_parts.append((np.array([st["key_lr"]]), 1 if st["key"] >= 0 else 0))
             transfer = np.zeros(st["coded"].size, dtype=bool)
             if not st["coded"].size:
                 infos.append(self._info(st, step, transfer))
                 payloads.append(b"")
+                ranks_out.append(0)
                 continue
             q = step * st["scale"]
             steps = default_steps(q, st["bands"], tilt=self.p.step_tilt)
@@ -265,29 +281,46 @@ class SpectralCandidate(_Candidate):
                 else int(ranks[j])
             blk = encode_block(st["Z"], st["shape"], rank=r, step=q, weight_steps=steps,
                                layout=self.layout, svd=st["svd"])
-            C_hat = st["C_key"] + blk.Z_hat.transpose(2, 0, 1)
+            n = st["coded"].size
+            sub = np.arange(n) if full or n <= SUBSET_FRAMES else np.unique(
+                np.linspace(0, n - 1, SUBSET_FRAMES).round().astype(np.int64))
+            C_hat = st["C_key"] + blk.Z_hat[:, :, sub].transpose(2, 0, 1)
             P = basis.reconstruct(C_hat)
             out = P
+            Yc = self.Y[st["coded"][sub]]
             if "dt" in st:
                 re = (basis.U, basis.M, C_hat) if flags & DecoderFlags.REIMPOSE else None
                 T = st["dt"].transfer(P, reimpose=re)
-                Yc = self.Y[st["coded"]]
                 if flags & DecoderFlags.FRAME_CHOICE:
-                    transfer = ((T - Yc) ** 2).sum(axis=(1, 2)) < ((P - Yc) ** 2).sum(axis=(1, 2))
-                    out = np.where(transfer[:, None, None], T, P)
+                    use = ((T - Yc) ** 2).sum(axis=(1, 2)) < ((P - Yc) ** 2).sum(axis=(1, 2))
+                    out = np.where(use[:, None, None], T, P)
+                    transfer[sub] = use
                 else:
                     out = T
-            Y_hat[st["coded"]] = out
+            err2 += float(((out - Yc) ** 2).sum()) * (n / sub.size)
+            if self.need_lr:
+                from ..metrics import lr_per_frame
+
+                lr_parts.append((lr_per_frame(Yc, out, self.prep.F), n))
             infos.append(self._info(st, step, transfer))
             payloads.append(blk.data)
             ranks_out.append(r)
             size += len(blk.data)
-        kg, lr = self.quality(self.Y, Y_hat)
+        kg = 100.0 * np.sqrt(err2) / self.denom
+        lr = None
+        if self.need_lr:
+            # LR averages over every frame (each part: per-frame values, frames it stands for)
+            total = sum(float(np.mean(v)) * n for v, n in lr_parts)
+            lr = total / self.prep.n_frames
         plan = Plan(ClusterTool.SPECTRAL_PCA, len(self.states), self.bases, float(step),
                     max(ranks_out) if ranks_out else None, self.layout, self.bits, self.align)
-        return Point(step, factor, size, kg, lr,
-                     build=lambda: (self._stream(plan, infos, payloads), plan),
-                     ranks=tuple(ranks_out))
+        ranks_t = tuple(ranks_out)
+        if full:
+            build = (lambda: (self._stream(plan, infos, payloads), plan, kg, lr))
+        else:
+            def build():
+                return self.evaluate(step, factor, ranks_t, full=True).build()
+        return Point(step, factor, size, kg, lr, build=build, ranks=ranks_t)
 
 
 def _aim(kind: str, target: float) -> float:
@@ -543,12 +576,12 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         warnings.warn(f"no plan reaches {kind} <= {target:g}; the closest reached "
                       f"{closest.metric(kind, fv):.4g}", stacklevel=3)
         best = closest
-    data, plan = best.build()
+    data, plan, kg, lr = best.build()
     report = {
         "target": {kind: target},
         "target_met": not missed,
-        "reached": {"kg": best.kg, "bpvf": 8.0 * len(data) / fv,
-                    **({"lr": best.lr} if best.lr is not None else {})},
+        "reached": {"kg": kg, "bpvf": 8.0 * len(data) / fv,
+                    **({"lr": lr} if lr is not None else {})},
         "rate_control": {"candidates": [
             {"name": o.name, "evals": o.evals, "seconds": round(o.seconds, 3),
              "bytes": None if o.point is None else o.point.bytes,
