@@ -349,6 +349,10 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
         (subclasses only) for a stream that is truncated, damaged, of an unsupported
         version, or otherwise not one this library writes.
     """
+    from .ghost import decode_ghost, is_ghost_stream
+
+    if is_ghost_stream(data):  # the multi-resolution scheme (codec/ghost.py)
+        return decode_ghost(data, frames=frames, progress=progress, workers=workers)
     dec = _guard(Decoder, data)
     p = dec.params
     sel = _frame_selection(frames, p.n_frames)
@@ -411,6 +415,11 @@ def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
     """
     from collections import OrderedDict
 
+    from .ghost import decode_ghost_frames, is_ghost_stream
+
+    if is_ghost_stream(data):
+        yield from decode_ghost_frames(data, frames, max_states=max_states)
+        return
     dec = _guard(Decoder, data)
     p = dec.params
     sel = _frame_selection(frames, p.n_frames)
@@ -443,6 +452,10 @@ def stream_info(data: bytes | bytearray | memoryview) -> dict:
         JSON-ready: version, counts, clusters (frames, basis size, steps), and per
         section its bytes and bits per vertex per frame.
     """
+    from .ghost import ghost_stream_info, is_ghost_stream
+
+    if is_ghost_stream(data):
+        return ghost_stream_info(data)
     s = ParsedStream(data)
     p = s.params
     total = len(data)

@@ -407,7 +407,8 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
     **params
         Fields of :class:`~spectramesh.codec.params.EncodeParams`: a target
         (``target_kg``, ``target_bpvf``, ``target_lr``), or fixed settings (``clusters``,
-        ``bases``, ``coef_step``, ``tool``, ``rank``, ``pca_step``, ...).
+        ``bases``, ``coef_step``, ``tool``, ``rank``, ``pca_step``, ...), and ``ghost``
+        (the multi-resolution scheme; automatic on big meshes).
 
     Returns
     -------
@@ -420,6 +421,17 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
     t_start = time.perf_counter()
     p = EncodeParams(**params)
     p.check()
+    if isinstance(animation, Animation):
+        from .ghost import encode_ghost, ghost_target
+
+        n_ghost = ghost_target(p.ghost, animation.n_vertices)
+        if n_ghost:  # big meshes: the multi-resolution scheme (codec/ghost.py)
+            rest = {k: v for k, v in params.items() if k != "ghost"}
+            data = encode_ghost(animation, n_ghost, stats=stats, workers=workers,
+                                progress=progress, **rest)
+            if stats is not None:
+                stats["ghost"]["auto"] = p.ghost is None
+            return data
     prep = prepare(animation)
     report: dict = {}
     if p.targets or not (p.fixed or p.tool != "auto"):

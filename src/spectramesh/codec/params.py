@@ -148,6 +148,12 @@ class EncodeParams:
     target_kg, target_bpvf, target_lr : float or None
         Rate-control targets: the largest KG error (%), the largest size (bits per vertex
         per frame, whole file) or the largest local-rigidity error LR (1-ring).
+    ghost : int, bool or None
+        The multi-resolution scheme (:mod:`spectramesh.codec.ghost`): code a decimated
+        "ghost" of about this many vertices and restore the full mesh's detail from
+        full-resolution key-frames. None: automatic (above
+        :data:`~spectramesh.codec.ghost.AUTO_GHOST_VERTICES` vertices); True: the default
+        size; False or 0: never.
     """
 
     clusters: int | None = None
@@ -170,6 +176,7 @@ class EncodeParams:
     target_kg: float | None = None
     target_bpvf: float | None = None
     target_lr: float | None = None
+    ghost: int | bool | None = None
 
     @property
     def targets(self) -> dict:
@@ -219,6 +226,10 @@ class EncodeParams:
         for name, v in self.targets.items():
             if not (np.isfinite(v) and v > 0):
                 raise UsageError(f"target_{name} must be a positive number, got {v}")
+        if self.ghost is not None and not isinstance(self.ghost, (bool, int, np.integer)):
+            raise UsageError(f"ghost must be a vertex count or True/False, got {self.ghost!r}")
+        if self.ghost is not None and not isinstance(self.ghost, bool) and int(self.ghost) < 0:
+            raise UsageError(f"ghost must be >= 0, got {self.ghost}")
         if len(self.targets) > 1:
             raise UsageError(f"give one target, not {len(self.targets)} "
                              f"({', '.join('target_' + k for k in self.targets)})")

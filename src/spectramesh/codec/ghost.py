@@ -1,0 +1,665 @@
+"""The multi-resolution ("ghost") scheme of Chen et al. 3.3 (Fig. 8), for big meshes.
+
+Encoder:
+
+1. The reference frame (frame 0) is decimated by quadric-error edge collapses
+   (:mod:`spectramesh.geometry.simplify`) to about ``N`` vertices; the same collapses,
+   replayed as half-edge collapses, give every frame's ghost ``X[f, kept]``: one
+   connectivity for the whole sequence.
+2. The ghost sequence is coded by the codec itself, any tool, rate control included: the
+   *inner stream*, a complete stream of the ghost animation (decodable alone: a preview).
+3. A few full-resolution *detail key-frames* (the medoids of a pose clustering of the
+   ghost frames) are coded with the static key-frame coder
+   (:mod:`spectramesh.coding.keyframes`) and decoded again, so that everything after
+   works from what the decoder will have.
+4. The decoder's reconstruction is run: the correspondence of the full mesh and its
+   ghost from each decoded detail key-frame
+   (:func:`~spectramesh.geometry.prolongation.ghost_correspondence`), then the key-frame's
+   detail carried onto each decoded ghost frame by deformation transfer
+   (:class:`~spectramesh.transfer.detail.DetailTransfer`). Rate control targets are
+   translated to the ghost (the transfer's own error floor taken off, the full mesh's
+   overhead taken out of a size budget) and checked on the full-resolution result; a
+   missed target is corrected once.
+
+Stream: ``PARAMS`` (the full mesh's counts), ``CONNECTIVITY`` (the full faces), ``GHOST``
+(the ghost vertices, the detail key-frames and the inner stream); layout in
+docs/format.md. A decoder rebuilds the correspondence itself, from the decoded detail
+key-frames: the collapse record is not sent.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections import OrderedDict
+from collections.abc import Iterator
+from dataclasses import dataclass
+from enum import IntFlag
+
+import numpy as np
+
+from ..animation import Animation
+from ..bitstream import ByteReader, ByteWriter, SectionTag, read_container, write_container
+from ..coding import entropy
+from ..coding.connectivity import decode_connectivity, encode_connectivity
+from ..coding.keyframes import decode_keyframes, dequantize, encode_keyframes, quantization_grid
+from ..errors import CorruptStreamError, FormatError, SpectrameshError, UsageError
+from ..geometry.prolongation import ghost_correspondence
+from ..geometry.simplify import qem_decimation
+from ..transfer.detail import DetailTransfer
+from .parallel import run_tasks
+from .params import MAX_CLUSTERS, EncodeParams, StreamParams, read_params, write_params
+
+__all__ = ["AUTO_GHOST_VERTICES", "DEFAULT_GHOST_VERTICES", "GhostFlags", "GhostStream",
+           "decode_ghost", "decode_ghost_frames", "encode_ghost", "ghost_stream_info",
+           "ghost_target", "is_ghost_stream"]
+
+#: Ghost size of ``ghost=True`` / ``--ghost`` without a count (the paper's ~10k).
+DEFAULT_GHOST_VERTICES = 10000
+#: Meshes above this many vertices take the ghost scheme unless told otherwise (measured:
+#: docs/big-meshes.md; below it the full-resolution codec is affordable and better).
+AUTO_GHOST_VERTICES = 60000
+#: A ghost has at most this fraction of the mesh's vertices (else it saves nothing).
+MAX_GHOST_FRACTION = 0.5
+#: Layout byte of the GHOST payload.
+GHOST_LAYOUT = 0
+#: Detail key-frames at most (each is a full-resolution key-frame).
+MAX_DETAILS = 256
+#: Fraction of the triangles that full-resolution key-frame quantisation may flatten.
+MAX_FLATTENED = 5e-3
+#: Fewest bits of a full-resolution key-frame.
+MIN_DETAIL_BITS = 10
+#: Most frames per detail key-frame before another one is added by default.
+FRAMES_PER_DETAIL = 64
+
+
+class GhostFlags(IntFlag):
+    """Flags of the GHOST payload. Bits are fixed forever."""
+
+    NONE = 0
+    REIMPOSE = 1  #: put the decoded ghost positions back after the transfer
+
+
+# --------------------------------------------------------------------------- choice
+
+
+def ghost_target(ghost, n_vertices: int) -> int:
+    """Return the ghost vertex count that ``ghost`` asks for on a mesh of ``n_vertices``
+    (0: no ghost).
+
+    ``None``: automatic (:data:`DEFAULT_GHOST_VERTICES` above
+    :data:`AUTO_GHOST_VERTICES` vertices); ``True``: the default count; ``False`` or 0:
+    never; an int: that count.
+    """
+    if ghost is None:
+        return DEFAULT_GHOST_VERTICES if n_vertices > AUTO_GHOST_VERTICES else 0
+    if ghost is True:
+        g = DEFAULT_GHOST_VERTICES
+    elif ghost is False:
+        return 0
+    else:
+        g = int(ghost)
+        if g != ghost or g < 0:
+            raise UsageError(f"ghost must be a vertex count >= 0 (or True/False), got {ghost!r}")
+        if g == 0:
+            return 0
+        if g < 16:
+            raise UsageError(f"a ghost of {g} vertices is too small (at least 16)")
+    if g > MAX_GHOST_FRACTION * n_vertices:
+        if ghost is True:
+            return 0  # the default ghost would not be smaller than the mesh: code it whole
+        raise UsageError(f"a ghost of {g} vertices saves nothing on {n_vertices} vertices "
+                         f"(at most {int(MAX_GHOST_FRACTION * 100)} %)")
+    return g
+
+
+# --------------------------------------------------------------------------- payload
+
+
+@dataclass
+class GhostStream:
+    """The parsed GHOST payload.
+
+    Attributes
+    ----------
+    flags : GhostFlags
+    kept : (g,) int64
+        Full index of each ghost vertex, increasing.
+    details : (D,) int64
+        The frame each detail key-frame reproduces.
+    labels : (F,) int64
+        The detail key-frame of each frame.
+    keyframes : memoryview
+        The detail key-frames' payload (``coding/keyframes.py``), at ``keyframes_at``.
+    inner : memoryview
+        The inner stream, at ``inner_at``.
+    """
+
+    flags: GhostFlags
+    kept: np.ndarray
+    details: np.ndarray
+    labels: np.ndarray
+    keyframes: memoryview
+    keyframes_at: int
+    inner: memoryview
+    inner_at: int
+
+
+def write_ghost(flags: GhostFlags, kept: np.ndarray, details: np.ndarray, labels: np.ndarray,
+                keyframes: bytes, inner: bytes) -> bytes:
+    """Return the GHOST payload (layout in docs/format.md)."""
+    w = ByteWriter()
+    w.u8(GHOST_LAYOUT).u8(int(flags)).varint(int(kept.size))
+    gaps = np.diff(np.concatenate([[-1], kept])) - 1
+    w.blob(entropy.encode_ints(gaps))
+    w.varint(int(details.size))
+    for f in details:
+        w.varint(int(f))
+    w.blob(entropy.encode_ints(labels))
+    w.blob(keyframes)
+    w.blob(inner)
+    return w.getvalue()
+
+
+def read_ghost(data, n_frames: int, n_vertices: int, offset: int = 0) -> GhostStream:
+    """Parse and check a GHOST payload; raises FormatError subclasses only."""
+    r = ByteReader(data, section="GHOST", base_offset=offset)
+    at = r.pos
+    layout = r.u8("layout")
+    if layout != GHOST_LAYOUT:
+        raise r.corrupt(f"unknown ghost layout {layout}", at=at)
+    at = r.pos
+    flags = r.u8("flags")
+    if flags & ~int(GhostFlags.REIMPOSE):
+        raise r.corrupt(f"ghost flags {flags:#x} set reserved bits", at=at)
+    at = r.pos
+    g = r.varint("ghost vertex count", max_value=n_vertices)
+    if g < 3:
+        raise r.corrupt(f"a ghost of {g} vertices", at=at)
+    blob = r.blob("ghost vertices")
+    at_k = r.offset - len(blob)
+    gaps = entropy.decode_ints(blob, g, section="GHOST", base_offset=at_k)
+    if gaps.min() < 0:
+        raise CorruptStreamError("negative gap between ghost vertices", section="GHOST",
+                                 offset=at_k)
+    kept = np.cumsum(gaps + 1) - 1
+    if kept[-1] >= n_vertices:
+        raise CorruptStreamError(f"ghost vertex {int(kept[-1])} outside the mesh",
+                                 section="GHOST", offset=at_k)
+    at = r.pos
+    D = r.varint("detail key-frame count", max_value=min(MAX_DETAILS, n_frames))
+    if D < 1:
+        raise r.corrupt("no detail key-frame", at=at)
+    at = r.pos
+    details = np.array([r.varint("detail frame", max_value=n_frames - 1) for _ in range(D)],
+                       dtype=np.int64)
+    if np.unique(details).size != D:
+        raise r.corrupt("a frame is the detail key-frame of two clusters", at=at)
+    blob = r.blob("detail labels")
+    at_l = r.offset - len(blob)
+    labels = entropy.decode_ints(blob, n_frames, section="GHOST", base_offset=at_l)
+    if labels.min() < 0 or labels.max() >= D:
+        raise CorruptStreamError(f"detail labels outside 0..{D - 1}", section="GHOST",
+                                 offset=at_l)
+    if not np.array_equal(labels[details], np.arange(D)):
+        raise CorruptStreamError("a detail key-frame's frame belongs to another one",
+                                 section="GHOST", offset=at_l)
+    keys = r.blob("detail key-frames")
+    keys_at = r.offset - len(keys)
+    inner = r.blob("inner stream")
+    inner_at = r.offset - len(inner)
+    r.expect_end("GHOST")
+    return GhostStream(GhostFlags(flags), kept, details, labels, keys, keys_at, inner, inner_at)
+
+
+def is_ghost_stream(data) -> bool:
+    """Whether ``data`` is a ghost stream (a valid container with a GHOST section)."""
+    try:
+        _, sections = read_container(data)
+    except FormatError:
+        return False
+    return any(tag == SectionTag.GHOST for tag, _ in sections)
+
+
+# --------------------------------------------------------------------------- decoder
+
+
+def _detail_state(K, faces, kept, ghost_faces, reimpose: bool) -> DetailTransfer:
+    corr = ghost_correspondence(K, faces, kept, ghost_faces)
+    return DetailTransfer(K, faces, kept, ghost_faces, corr, reimpose=reimpose)
+
+
+def _transfer_task(K, faces, kept, ghost_faces, reimpose: bool, G) -> np.ndarray:
+    """One detail key-frame's frames (a worker task)."""
+    return _detail_state(K, faces, kept, ghost_faces, reimpose).transfer(G)
+
+
+class GhostDecoder:
+    """A parsed ghost stream: full connectivity, ghost record, detail key-frames.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The stream.
+    """
+
+    def __init__(self, data):
+        from .decoder import ParsedStream
+
+        header, sections = read_container(data)
+        self.header = header
+        offsets = header.offsets or (None,) * len(sections)
+        by_tag: dict = {}
+        for (tag, mv), off in zip(sections, offsets, strict=True):
+            by_tag.setdefault(tag, []).append((mv, off))
+        for tag in (SectionTag.PARAMS, SectionTag.CONNECTIVITY, SectionTag.GHOST):
+            if len(by_tag.get(tag, [])) != 1:
+                raise CorruptStreamError(f"a ghost stream has exactly one {tag.name} "
+                                         f"section, this one has {len(by_tag.get(tag, []))}",
+                                         section=tag.name)
+        extra = sorted(t.name for t in by_tag if t not in (
+            SectionTag.PARAMS, SectionTag.CONNECTIVITY, SectionTag.GHOST, SectionTag.METADATA,
+            SectionTag.INDEX, SectionTag.EXTENSION))
+        if extra:
+            raise CorruptStreamError(f"a ghost stream has no {', '.join(extra)} section "
+                                     "(they belong to its inner stream)", section=extra[0])
+        self.sections = [(tag, mv) for tag, mv in sections]
+        mv, off = by_tag[SectionTag.PARAMS][0]
+        self.params: StreamParams = read_params(mv, off)
+        p = self.params
+        mv, off = by_tag[SectionTag.GHOST][0]
+        self.ghost = read_ghost(mv, p.n_frames, p.n_vertices, off)
+        g = self.ghost
+        try:
+            self.inner = ParsedStream(g.inner)
+        except FormatError as exc:
+            raise type(exc)(f"inner stream: {exc}", section="GHOST",
+                            offset=g.inner_at) from None
+        ip = self.inner.params
+        if ip.n_frames != p.n_frames or ip.n_vertices != g.kept.size:
+            raise CorruptStreamError(
+                f"the inner stream has {ip.n_frames} frames of {ip.n_vertices} vertices, the "
+                f"ghost {p.n_frames} of {g.kept.size}", section="GHOST", offset=g.inner_at)
+        mv, off = by_tag[SectionTag.CONNECTIVITY][0]
+        self.faces = decode_connectivity(mv, n_vertices=p.n_vertices, n_faces=p.n_faces)
+        mv, off = self.inner.section(SectionTag.CONNECTIVITY)
+        self.ghost_faces = decode_connectivity(mv, n_vertices=ip.n_vertices,
+                                               n_faces=ip.n_faces)
+        self.keys = decode_keyframes(g.keyframes, self.faces, p.n_vertices,
+                                     int(g.details.size), section="GHOST",
+                                     base_offset=g.keyframes_at)
+
+    @property
+    def reimpose(self) -> bool:
+        return bool(self.ghost.flags & GhostFlags.REIMPOSE)
+
+    def state(self, d: int) -> DetailTransfer:
+        """The detail transfer of detail key-frame ``d`` (factored: seconds)."""
+        return _detail_state(self.keys[d], self.faces, self.ghost.kept, self.ghost_faces,
+                             self.reimpose)
+
+
+def _guard(fn, *args, where=("GHOST", None)):
+    try:
+        return fn(*args)
+    except FormatError:
+        raise
+    except (SpectrameshError, ValueError, IndexError, OverflowError, ArithmeticError,
+            np.linalg.LinAlgError) as exc:
+        raise CorruptStreamError(f"stream decodes to invalid data: {exc}", section=where[0],
+                                 offset=where[1]) from exc
+
+
+def decode_ghost(data, *, frames=None, progress=False, workers: int | None = None) -> Animation:
+    """Decode a ghost stream (see :func:`spectramesh.codec.decode`)."""
+    from .decoder import _frame_selection, decode
+
+    dec = _guard(GhostDecoder, data)
+    p, g = dec.params, dec.ghost
+    sel = _frame_selection(frames, p.n_frames)
+    if sel.size == 0:
+        raise UsageError("no frame selected")
+    want = np.unique(sel)
+    inner = decode(bytes(g.inner), frames=want, progress=progress, workers=workers)
+    G = inner.vertices  # (len(want), g, 3), world positions
+    out = np.empty((want.size, p.n_vertices, 3))
+    tasks, slots = [], []
+    for d in range(g.details.size):
+        mine = np.flatnonzero(g.labels[want] == d)
+        if not mine.size:
+            continue
+        coded = mine[want[mine] != g.details[d]]
+        out[mine[want[mine] == g.details[d]]] = dec.keys[d]  # the detail key-frame itself
+        if coded.size:
+            tasks.append((dec.keys[d], dec.faces, g.kept, dec.ghost_faces, dec.reimpose,
+                          G[coded]))
+            slots.append(coded)
+    results = run_tasks(_guarded_transfer, tasks, workers)
+    for coded, X in zip(slots, results, strict=True):
+        out[coded] = X
+    if not np.isfinite(out).all():
+        raise CorruptStreamError("the stream decodes to non-finite positions", section="GHOST")
+    pos = np.searchsorted(want, sel)
+    X = out if np.array_equal(want, sel) else out[pos]
+    return Animation(X, dec.faces, times=inner.times, fps=inner.fps, name=inner.name)
+
+
+def _guarded_transfer(*args):
+    return _guard(_transfer_task, *args)
+
+
+def decode_ghost_frames(data, frames=None, *, max_states: int = 1
+                        ) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield decoded frames of a ghost stream one at a time (see
+    :func:`spectramesh.codec.decode_frames`): memory holds ``max_states`` detail
+    transfers and the inner decoder's states, not the animation."""
+    from .decoder import _frame_selection, decode_frames
+
+    dec = _guard(GhostDecoder, data)
+    p, g = dec.params, dec.ghost
+    sel = _frame_selection(frames, p.n_frames)
+    states: OrderedDict[int, DetailTransfer] = OrderedDict()
+    max_states = max(1, int(max_states))
+    for f, Gf in decode_frames(bytes(g.inner), sel, max_states=max_states):
+        d = int(g.labels[f])
+        if f == g.details[d]:
+            yield f, dec.keys[d].copy()
+            continue
+        if d in states:
+            states.move_to_end(d)
+        else:
+            while len(states) >= max_states:
+                states.popitem(last=False)
+            states[d] = _guard(dec.state, d)
+        X = _guard(states[d].transfer, Gf)
+        if not np.isfinite(X).all():
+            raise CorruptStreamError("the stream decodes to non-finite positions",
+                                     section="GHOST")
+        yield f, X
+
+
+def ghost_stream_info(data) -> dict:
+    """:func:`spectramesh.codec.stream_info` of a ghost stream: the inner stream's
+    account, the full mesh's counts, and the bit budget of both levels."""
+    from .decoder import stream_info
+
+    dec = GhostDecoder(data)
+    p, g = dec.params, dec.ghost
+    inner = stream_info(bytes(g.inner))
+    total = len(data)
+    fv = p.n_frames * p.n_vertices
+    sizes: dict = {}
+    for tag, mv in dec.sections:
+        sizes[tag.name] = sizes.get(tag.name, 0) + len(mv)
+    budget = {}
+    for name, b in sizes.items():
+        if name == "GHOST":
+            continue
+        budget[name] = {"bytes": b, "bpvf": 8.0 * b / fv}
+    ghost_own = sizes["GHOST"] - len(g.inner) - len(g.keyframes)
+    budget["GHOST"] = {"bytes": ghost_own, "bpvf": 8.0 * ghost_own / fv}
+    budget["DETAIL_KEYFRAMES"] = {"bytes": len(g.keyframes),
+                                  "bpvf": 8.0 * len(g.keyframes) / fv}
+    for name, v in inner["sections"].items():
+        key = f"inner {name}"
+        budget[key] = {"bytes": v["bytes"], "bpvf": 8.0 * v["bytes"] / fv}
+    overhead = total - sum(sizes.values())
+    budget["container"] = {"bytes": overhead, "bpvf": 8.0 * overhead / fv}
+    conn = sizes.get("CONNECTIVITY", 0) + inner["sections"].get("CONNECTIVITY", {}).get(
+        "bytes", 0)
+    out = dict(inner)
+    out.update({
+        "bytes": total, "bpvf": 8.0 * total / fv,
+        "bpvf_without_connectivity": 8.0 * (total - conn) / fv,
+        "vertices": p.n_vertices, "faces": p.n_faces,
+        "ghost": {"vertices": int(g.kept.size), "faces": int(dec.inner.params.n_faces),
+                  "detail_keyframes": g.details.tolist(), "reimpose": dec.reimpose,
+                  "inner_bytes": len(g.inner)},
+        "sections": budget,
+    })
+    return out
+
+
+# --------------------------------------------------------------------------- encoder
+
+
+def _kg(X: np.ndarray, Y: np.ndarray, denom: float) -> float:
+    return 100.0 * float(np.sqrt(sum(float(((X[f] - Y[f]) ** 2).sum())
+                                     for f in range(X.shape[0])))) / denom
+
+
+def _kg_denominator(X: np.ndarray) -> float:
+    return float(np.sqrt(sum(float(((x - x.mean(axis=0)) ** 2).sum()) for x in X))) or 1.0
+
+
+def detail_bits(K: np.ndarray, F: np.ndarray, lowest: int) -> int:
+    """Key-frame bits for full-resolution key-frames: at least ``lowest``, and enough
+    that quantisation flattens few triangles. A triangle whose area falls below a quarter
+    of its own loses its weight in the transfer's Poisson solve, and a vertex left on such
+    triangles only drifts (horse_gallop refined once, exact ghost: 10 bits flatten 4.1 %
+    of the triangles and give KG 23 %, 11 bits 1.0 % and 4.3 %, 12 bits 0.28 % and
+    0.373 %, 13 bits 0.05 % and 0.363 %): at most :data:`MAX_FLATTENED` of them."""
+    K = np.asarray(K, dtype=np.float64)
+    if K.ndim == 2:
+        K = K[None]
+
+    def areas(V):
+        return np.linalg.norm(np.cross(V[:, F[:, 1]] - V[:, F[:, 0]],
+                                       V[:, F[:, 2]] - V[:, F[:, 0]]), axis=-1)
+
+    a0 = areas(K)
+    ok0 = a0 > 0
+    for bits in range(int(lowest), 25):
+        origin, step = quantization_grid(K, bits)
+        q = np.rint((K - origin) / step)
+        a = areas(dequantize(q, origin, step))
+        if (ok0 & (a < 0.25 * a0)).sum() <= MAX_FLATTENED * ok0.sum():
+            return bits
+    return 24
+
+
+def _detail_clusters(G: np.ndarray, count: int):
+    """Detail key-frames: the medoids of ``count`` pose clusters of the ghost frames
+    (aligned, L1), and each frame's cluster."""
+    from ..cluster import kmedoids
+    from ..geometry.rigid import align_frames, rigid_alignment
+
+    X = G - G[0].mean(axis=0)
+    R, t = rigid_alignment(X, X[0])
+    Y = align_frames(X, R, t)
+    cl = kmedoids(Y, max(1, min(int(count), G.shape[0])))
+    return np.asarray(cl.medoids, dtype=np.int64), np.asarray(cl.labels, dtype=np.int64)
+
+
+def default_details(n_frames: int) -> int:
+    """Detail key-frames by default: one per :data:`FRAMES_PER_DETAIL` frames."""
+    return int(max(1, min(MAX_DETAILS, -(-n_frames // FRAMES_PER_DETAIL))))
+
+
+def _reconstruct(keys, F, kept, Fg, reimpose, details, labels, G, workers):
+    """The decoder's full frames ``(F, n, 3)`` from ghost frames ``G`` (world)."""
+    n_frames = G.shape[0]
+    out = np.empty((n_frames, keys.shape[1], 3))
+    tasks, slots = [], []
+    for d in range(details.size):
+        mine = np.flatnonzero(labels == d)
+        coded = mine[mine != details[d]]
+        out[details[d]] = keys[d]
+        if coded.size:
+            tasks.append((keys[d], F, kept, Fg, reimpose, G[coded]))
+            slots.append(coded)
+    for coded, X in zip(slots, run_tasks(_transfer_task, tasks, workers), strict=True):
+        out[coded] = X
+    return out
+
+
+def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = None,
+                 workers: int | None = None, progress=False, details: int | None = None,
+                 reimpose: bool = True, **params) -> bytes:
+    """Encode ``animation`` through a ghost of about ``n_ghost`` vertices.
+
+    Parameters
+    ----------
+    animation : Animation
+    n_ghost : int
+        Ghost vertices wanted (see :func:`ghost_target`).
+    stats : dict, optional
+        Filled as :func:`spectramesh.codec.encode` does, plus ``"ghost"``: the ghost's
+        size, the detail key-frames and their bits, the transfer's error floor and the
+        inner stream's own account.
+    details : int, optional
+        Detail key-frames (default :func:`default_details`).
+    reimpose : bool
+        Put the ghost's decoded positions back after the transfer (measured: KG 0.29 %
+        against 0.96 % without, horse_gallop refined once, exact ghost).
+    **params
+        :class:`~spectramesh.codec.params.EncodeParams` fields; the inner stream gets
+        them, with a target translated to the ghost.
+    """
+    from .decoder import decode
+    from .encoder import encode
+
+    t0 = time.perf_counter()
+    p = EncodeParams(**params)
+    p.check()
+    X, F = animation.vertices, animation.faces
+    n_frames, n = X.shape[:2]
+    dec = qem_decimation(X[0], F, int(n_ghost))
+    kept, Fg = dec.kept, dec.faces
+    G = dec.ghost_frames(X)
+    ghost_anim = Animation(G, Fg, times=animation.times, fps=animation.fps,
+                           name=animation.name)
+
+    D = default_details(n_frames) if details is None else int(details)
+    if not 1 <= D <= min(MAX_DETAILS, MAX_CLUSTERS):
+        raise UsageError(f"details must be in 1..{MAX_DETAILS}, got {details}")
+    detail_frames, labels = _detail_clusters(G, D)
+    D = detail_frames.size
+    lowest = MIN_DETAIL_BITS if p.keyframe_bits is None else int(p.keyframe_bits)
+    bits = detail_bits(X[detail_frames], F, lowest)
+    key_bytes, keys = encode_keyframes(X[detail_frames], F, bits=bits)
+    conn = encode_connectivity(F, n)
+    t_setup = time.perf_counter() - t0
+
+    # The transfer's own floor: exact ghost frames, the decoded detail key-frames.
+    denom = _kg_denominator(X)
+    t = time.perf_counter()
+    floor = _kg(X, _reconstruct(keys, F, kept, Fg, reimpose, detail_frames, labels, G,
+                                workers), denom)
+    t_floor = time.perf_counter() - t
+
+    targets = p.targets
+    inner_params = dict(params)
+    kind = target = None
+    if targets or not (p.fixed or p.tool != "auto"):
+        from .params import DEFAULT_TARGET_KG
+
+        (kind, target), = (targets or {"kg": DEFAULT_TARGET_KG}).items()
+    overhead = len(conn) + len(key_bytes) + 64 + 4 * kept.size // 8
+    fv_full = n_frames * n
+    fv_ghost = n_frames * kept.size
+
+    def inner_target(scale: float) -> dict:
+        """The inner stream's target for ``kind`` (``scale``: the measured ratio of the
+        full result's ghost-caused error to the inner stream's own)."""
+        aim = 0.93 * target
+        if kind == "bpvf":
+            budget = target * fv_full / 8.0 - overhead
+            if budget <= 0:
+                raise UsageError(f"{target:g} bpvf does not hold the full-resolution "
+                                 f"key-frames and connectivity ({8 * overhead / fv_full:.3g} "
+                                 "bpvf) of the ghost scheme")
+            return {"target_bpvf": 8.0 * budget / fv_ghost}
+        if kind == "kg":
+            room = aim ** 2 - floor ** 2
+            if room <= (0.2 * aim) ** 2:
+                warnings.warn(f"the ghost's detail transfer alone has KG {floor:.3g} %, near "
+                              f"the target {target:g} %: a larger ghost or more detail "
+                              "key-frames would reach it", stacklevel=4)
+                room = (0.2 * aim) ** 2
+            return {"target_kg": float(np.sqrt(room)) / scale}
+        return {"target_lr": max(aim - lr_floor, 0.2 * aim) / scale}
+
+    lr_floor = 0.0
+    if kind == "lr":
+        from ..metrics import lr_error
+
+        Xf = _reconstruct(keys, F, kept, Fg, reimpose, detail_frames, labels, G, workers)
+        lr_floor = float(lr_error(X, Xf, F))
+        del Xf
+    for k in ("target_kg", "target_bpvf", "target_lr"):
+        inner_params.pop(k, None)
+    if kind is not None:
+        inner_params.update(inner_target(1.0))
+    attempts = []
+    for _attempt in range(2):
+        inner_stats: dict = {}
+        inner = encode(ghost_anim, stats=inner_stats, workers=workers, progress=progress,
+                       ghost=False, **inner_params)
+        G_hat = decode(inner, workers=workers).vertices
+        X_hat = _reconstruct(keys, F, kept, Fg, reimpose, detail_frames, labels, G_hat,
+                             workers)
+        kg = _kg(X, X_hat, denom)
+        lr = None
+        if kind == "lr":
+            from ..metrics import lr_error
+
+            lr = float(lr_error(X, X_hat, F))
+        del X_hat
+        flags = GhostFlags.REIMPOSE if reimpose else GhostFlags.NONE
+        payload = write_ghost(flags, kept, detail_frames, labels, key_bytes, inner)
+        sp = read_params(_section(inner, SectionTag.PARAMS), 0)
+        outer_params = StreamParams(n_frames, n, int(F.shape[0]), sp.fps, sp.keyframe,
+                                    sp.decoder, sp.mass, sp.origin)
+        data = write_container(None, [(SectionTag.PARAMS, write_params(outer_params)),
+                                      (SectionTag.CONNECTIVITY, conn),
+                                      (SectionTag.GHOST, payload)])
+        reached = {"kg": kg, "bpvf": 8.0 * len(data) / fv_full}
+        if lr is not None:
+            reached["lr"] = lr
+        attempts.append((data, inner_stats, reached))
+        if kind is None or kind == "bpvf":
+            break
+        value = reached[kind]
+        if 0.8 * target <= value <= target:
+            break
+        # One correction: the ghost-caused part of the error against the inner stream's.
+        inner_reached = inner_stats.get("reached", {}).get(kind)
+        if not inner_reached:
+            break
+        caused = (np.sqrt(max(value ** 2 - floor ** 2, 1e-12)) if kind == "kg"
+                  else max(value - lr_floor, 1e-12))
+        inner_params.update(inner_target(max(caused / inner_reached, 1e-3)))
+    # of the attempts, the smallest that meets the target, else the closest
+    ok = [a for a in attempts if kind is None or a[2][kind] <= target]
+    data, inner_stats, reached = (min(ok, key=lambda a: len(a[0])) if ok else
+                                  min(attempts, key=lambda a: a[2][kind]))
+    if stats is not None:
+        stats.update({k: v for k, v in inner_stats.items()
+                      if k not in ("encode_s", "bytes", "reached", "target_met")})
+        if kind is not None:
+            stats.update(target={kind: target}, target_met=reached[kind] <= target)
+        stats.update(reached=reached, bytes=len(data), encode_s=time.perf_counter() - t0)
+        stats["ghost"] = {
+            "vertices": int(kept.size), "of": int(n), "faces": int(Fg.shape[0]),
+            "detail_keyframes": detail_frames.tolist(), "detail_bits": int(bits),
+            "reimpose": bool(reimpose), "floor_kg": floor,
+            "inner_bytes": len(_ghost_payload(data).inner),
+            "inner_reached": inner_stats.get("reached"),
+            "detail_keyframe_bytes": len(key_bytes), "connectivity_bytes": len(conn),
+            "attempts": len(attempts), "setup_s": t_setup, "floor_s": t_floor,
+            "auto": False,
+        }
+    return data
+
+
+def _section(data: bytes, tag: SectionTag) -> memoryview:
+    _, sections = read_container(data)
+    return next(mv for t, mv in sections if t == tag)
+
+
+def _ghost_payload(data: bytes) -> GhostStream:
+    header, sections = read_container(data)
+    p = read_params(next(mv for t, mv in sections if t == SectionTag.PARAMS))
+    return read_ghost(next(mv for t, mv in sections if t == SectionTag.GHOST), p.n_frames,
+                      p.n_vertices)

@@ -1,0 +1,155 @@
+"""Full-resolution detail carried onto ghost poses (the decoder of Chen et al. 3.3, Fig. 8).
+
+Sumner & Popović's deformation transfer between two *different* meshes, with a triangle
+correspondence: the source is the ghost (at rest: the ghost of a full-resolution
+key-frame, ``K[kept]``; deformed: a decoded ghost frame ``G``), the target the full
+key-frame ``K``, and each full triangle follows the ghost triangle its centroid lies on
+(:func:`~spectramesh.geometry.prolongation.ghost_correspondence`).
+
+Per frame, the ghost triangles' deformation gradients ``Q`` (with the fourth,
+normal-offset vertex, :func:`~spectramesh.geometry.gradients.deformation_gradients`) give
+each full triangle ``t`` the wanted gradient ``P_t Q_g(t)^T`` (``P_t`` the projector onto
+``t``'s plane in ``K``), and the full positions solve the Poisson problem
+``min sum_t area_t ||grad x|_t - P_t Q_g(t)^T||^2``, whose matrix is the cotangent
+Laplacian of ``K``: factored once, back-substituted for many frames at a time.
+
+The transfer integrates gradients, so far from where it is pinned it drifts; with
+``reimpose`` the ghost positions, which the stream carries exactly, are put back:
+``x <- x + P (G - x[kept])`` with the prolongation ``P``, which leaves the detail and makes
+every ghost vertex land on its decoded position (the analogue of re-imposing the
+transmitted low frequencies, :func:`~spectramesh.transfer.reimpose_low_frequencies`).
+Without it each component is translated so that its area-weighted centroid moves as the
+ghost surface's does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from ..errors import InputError
+from ..geometry.gradients import _source_inverses, grad, triangle_frames
+from ..geometry.laplacian import COT_EPS
+from ..geometry.prolongation import Correspondence
+from .cholesky import SPDSolver
+
+__all__ = ["DetailTransfer"]
+
+
+class DetailTransfer:
+    """Carry a full-resolution key-frame's detail onto ghost frames; factors once.
+
+    Parameters
+    ----------
+    K : (n,3) float64
+        The full-resolution key-frame (decoded, bit-identical on both sides).
+    F : (m,3) int64
+        Full triangles.
+    kept : (g,) int64
+        Full index of each ghost vertex.
+    ghost_faces : (t,3) int64
+        Ghost triangles in ghost labels.
+    corr : Correspondence
+        From :func:`~spectramesh.geometry.prolongation.ghost_correspondence` on ``K``.
+    reimpose : bool
+        Put the ghost positions back after the solve (see the module docstring).
+    rel_eps : float
+        Relative Tikhonov weight of the ghost's deformation gradients.
+    chunk : int
+        Frames per back-substitution (bounds the ``chunk x m x 3 x 3`` temporaries).
+    """
+
+    def __init__(self, K, F, kept, ghost_faces, corr: Correspondence, *, reimpose: bool = True,
+                 rel_eps: float = 1e-12, chunk: int = 8) -> None:
+        K = np.asarray(K, dtype=np.float64)
+        F = np.asarray(F, dtype=np.int64)
+        if K.ndim != 2 or K.shape[1] != 3:
+            raise InputError(f"K must have shape (n, 3), got {K.shape}")
+        n, m = K.shape[0], F.shape[0]
+        self.K, self.F, self.n = K, F, n
+        self.kept = np.asarray(kept, dtype=np.int64)
+        self.Fg = np.asarray(ghost_faces, dtype=np.int64)
+        self.corr = corr
+        self.reimpose = bool(reimpose)
+        self.chunk = max(1, int(chunk))
+        _, area0 = grad(K, F)
+        min_area = 1e-12 * float(area0.mean()) if m else 0.0
+        G, area = grad(K, F, min_area=min_area)
+        # slivers down-weighted as in DeformationTransfer (cotangents bounded)
+        e = K[F[:, [1, 2, 0]]] - K[F]
+        lmax2 = np.einsum("mij,mij->mi", e, e).max(axis=1) if m else np.zeros(0)
+        dbl = 2.0 * area
+        s = np.divide(dbl, np.maximum(dbl, COT_EPS * lmax2), out=np.zeros(m), where=dbl > 0)
+        tri_w = area * s * s
+        self._GtW = (G.T @ sp.diags(np.repeat(tri_w, 3))).tocsr()
+        L = (self._GtW @ G).tocsr()
+        self._Pt = (G @ K).reshape(m, 3, 3)  # tangent projector of each full triangle
+        keep = tri_w > 0
+        Fk = F[keep]
+        adj = sp.coo_matrix((np.ones(3 * Fk.shape[0]), (Fk.ravel(), Fk[:, [1, 2, 0]].ravel())),
+                            shape=(n, n)).tocsr()
+        n_comp, comp = connected_components(adj, directed=False)
+        pins = np.full(n_comp, n, dtype=np.int64)
+        np.minimum.at(pins, comp, np.arange(n))
+        free = np.ones(n, dtype=bool)
+        free[pins] = False
+        self._free = np.flatnonzero(free)
+        self._solver = SPDSolver(L[self._free][:, self._free])
+        # ghost source at rest: the key-frame's own ghost
+        S = K[self.kept]
+        self._Es, self._Ainv, self._delta = _source_inverses(S, self.Fg, rel_eps)
+        self._map = corr.face_triangle
+        self._lost = self._map < 0
+        # centroid rule (without reimpose): area-weighted mass of K per component
+        mass = np.bincount(Fk.ravel(), weights=np.repeat(area[keep] / 3.0, 3), minlength=n)
+        cm = np.bincount(comp, weights=mass, minlength=n_comp)
+        wv = np.where(cm[comp] > 0, mass, 1.0)
+        ws = np.bincount(comp, weights=wv, minlength=n_comp)
+        self._comp = comp
+        self._centroid = sp.csr_matrix((wv / ws[comp], (comp, np.arange(n))), shape=(n_comp, n))
+        self._PS0 = corr.P @ S
+
+    def gradients(self, G: np.ndarray) -> np.ndarray:
+        """Deformation gradients ``(frames, t, 3, 3)`` of the ghost from rest to ``G``."""
+        Ed = triangle_frames(G, self.Fg)
+        B = np.matmul(Ed, np.swapaxes(self._Es, -1, -2)) + self._delta * np.eye(3)
+        return np.matmul(B, self._Ainv)
+
+    def transfer(self, G) -> np.ndarray:
+        """Return the full frames ``(frames, n, 3)`` for ghost frames ``G (frames, g, 3)``."""
+        G = np.asarray(G, dtype=np.float64)
+        single = G.ndim == 2
+        if single:
+            G = G[None]
+        if G.ndim != 3 or G.shape[1:] != (self.kept.size, 3):
+            raise InputError(f"ghost frames must have shape (frames, {self.kept.size}, 3), "
+                             f"got {G.shape}")
+        out = np.empty((G.shape[0], self.n, 3))
+        for s in range(0, G.shape[0], self.chunk):
+            out[s:s + self.chunk] = self._solve(G[s:s + self.chunk])
+        return out[0] if single else out
+
+    def _solve(self, G: np.ndarray) -> np.ndarray:
+        nf, n, m = G.shape[0], self.n, self.F.shape[0]
+        Q = self.gradients(G)                                    # (nf, t, 3, 3)
+        Qf = Q[:, np.maximum(self._map, 0)]                      # (nf, m, 3, 3)
+        if self._lost.any():
+            Qf[:, self._lost] = np.eye(3)
+        D = np.matmul(self._Pt[None], np.swapaxes(Qf, -1, -2))  # (nf, m, 3, 3)
+        del Qf
+        q = D.transpose(1, 2, 0, 3).reshape(3 * m, 3 * nf)      # rows 3t+a, cols (frame, xyz)
+        del D
+        b = self._GtW @ q
+        x = np.zeros((n, 3 * nf))
+        x[self._free] = self._solver.solve(b[self._free])
+        X = x.reshape(n, nf, 3).transpose(1, 0, 2)
+        P = self.corr.P
+        if self.reimpose:
+            for f in range(nf):
+                X[f] += P @ (G[f] - X[f, self.kept])
+        else:
+            for f in range(nf):
+                shift = self._centroid @ (P @ G[f] - self._PS0 - X[f] + self.K)
+                X[f] += shift[self._comp]
+        return np.ascontiguousarray(X)
