@@ -106,6 +106,12 @@ def register(sub) -> None:
                    "(default 5e-5)")
     g.add_argument("--step-tilt", type=float, metavar="T",
                    help="growth of the step with frequency band (default 0)")
+    g.add_argument("--ghost", type=int, nargs="?", const=-1, metavar="N",
+                   help="multi-resolution scheme: code a decimated ghost of about N "
+                   "vertices (default 10000) and restore the detail from full-resolution "
+                   "key-frames; automatic above 60000 vertices")
+    g.add_argument("--no-ghost", dest="ghost", action="store_const", const=0,
+                   help="never use the multi-resolution scheme")
     add_read_options(s, "reading the input")
     s.set_defaults(func=_cmd_encode)
 
@@ -191,6 +197,9 @@ def _encode_params(args) -> dict:
         v = getattr(args, name)
         if v is not None:
             params[name] = v
+    ghost = getattr(args, "ghost", None)
+    if ghost is not None:
+        params["ghost"] = True if ghost == -1 else ghost
     return params
 
 
@@ -207,6 +216,11 @@ def plan_text(stats: dict) -> str:
     else:
         bases = stats.get("bases") or [plan.get("bases")]
         what = f"{_plural(J, 'cluster')} x {max(bases)} bases"
+    gh = stats.get("ghost")
+    if gh:  # the multi-resolution scheme: the inner stream's plan, on the ghost
+        auto = " (auto)" if gh.get("auto") else ""
+        what = (f"ghost {gh['vertices']} of {gh['of']} vertices{auto} + "
+                f"{_plural(len(gh['detail_keyframes']), 'detail key-frame')}; {what}")
     target = stats.get("target")
     if target:
         (kind, value), = target.items()
@@ -224,7 +238,7 @@ def _chosen_params(params: dict, stats: dict) -> dict:
     settings = asdict(EncodeParams(**params))
     chosen = {k: settings[k] for k in ("clusters", "bases", "keyframe", "keyframe_bits",
                                        "coef_step", "step_tilt", "tool", "rank", "pca_step",
-                                       "target_kg", "target_bpvf", "target_lr")}
+                                       "target_kg", "target_bpvf", "target_lr", "ghost")}
     chosen.update({k: v for k, v in stats.items() if k not in ("encode_s", "bytes")})
     return chosen
 

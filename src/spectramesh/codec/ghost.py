@@ -58,6 +58,7 @@ __all__ = ["AUTO_GHOST_VERTICES", "DEFAULT_GHOST_VERTICES", "GhostFlags", "Ghost
 DEFAULT_GHOST_VERTICES = 10000
 #: Meshes above this many vertices take the ghost scheme unless told otherwise (measured:
 #: docs/big-meshes.md; below it the full-resolution codec is affordable and better).
+#: The command line's help repeats it.
 AUTO_GHOST_VERTICES = 60000
 #: A ghost has at most this fraction of the mesh's vertices (else it saves nothing).
 MAX_GHOST_FRACTION = 0.5
