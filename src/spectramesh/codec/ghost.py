@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from enum import IntFlag
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..animation import Animation
 from ..bitstream import ByteReader, ByteWriter, SectionTag, read_container, write_container
@@ -67,7 +68,7 @@ GHOST_LAYOUT = 0
 #: Detail key-frames at most (each is a full-resolution key-frame).
 MAX_DETAILS = 256
 #: Fraction of the triangles that full-resolution key-frame quantisation may flatten.
-MAX_FLATTENED = 5e-3
+MAX_FLATTENED = 1e-3
 #: Fewest bits of a full-resolution key-frame.
 MIN_DETAIL_BITS = 10
 #: Most frames per detail key-frame before another one is added by default.
@@ -281,14 +282,49 @@ class GhostDecoder:
             raise CorruptStreamError(
                 f"the inner stream has {ip.n_frames} frames of {ip.n_vertices} vertices, the "
                 f"ghost {p.n_frames} of {g.kept.size}", section="GHOST", offset=g.inner_at)
-        mv, off = by_tag[SectionTag.CONNECTIVITY][0]
-        self.faces = decode_connectivity(mv, n_vertices=p.n_vertices, n_faces=p.n_faces)
-        mv, off = self.inner.section(SectionTag.CONNECTIVITY)
-        self.ghost_faces = decode_connectivity(mv, n_vertices=ip.n_vertices,
-                                               n_faces=ip.n_faces)
-        self.keys = decode_keyframes(g.keyframes, self.faces, p.n_vertices,
-                                     int(g.details.size), section="GHOST",
-                                     base_offset=g.keyframes_at)
+        self._conn = by_tag[SectionTag.CONNECTIVITY][0]
+        self._faces = self._ghost_faces = self._keys = None
+
+    def full_faces(self) -> np.ndarray:
+        """Decode the full mesh's faces (the slowest step on big meshes)."""
+        mv, _ = self._conn
+        return decode_connectivity(mv, n_vertices=self.params.n_vertices,
+                                   n_faces=self.params.n_faces)
+
+    @property
+    def faces(self) -> np.ndarray:
+        """The full mesh's faces ``(T,3)``, decoded once."""
+        if self._faces is None:
+            self._faces = self.full_faces()
+        return self._faces
+
+    @faces.setter
+    def faces(self, F: np.ndarray) -> None:
+        self._faces = F
+
+    @property
+    def ghost_faces(self) -> np.ndarray:
+        """The ghost's faces (the inner stream's connectivity), decoded once."""
+        if self._ghost_faces is None:
+            ip = self.inner.params
+            mv, _ = self.inner.section(SectionTag.CONNECTIVITY)
+            self._ghost_faces = decode_connectivity(mv, n_vertices=ip.n_vertices,
+                                                    n_faces=ip.n_faces)
+        return self._ghost_faces
+
+    @ghost_faces.setter
+    def ghost_faces(self, F: np.ndarray) -> None:
+        self._ghost_faces = F
+
+    @property
+    def keys(self) -> np.ndarray:
+        """The decoded detail key-frames ``(D, n, 3)``."""
+        if self._keys is None:
+            g = self.ghost
+            self._keys = decode_keyframes(g.keyframes, self.faces, self.params.n_vertices,
+                                          int(g.details.size), section="GHOST",
+                                          base_offset=g.keyframes_at)
+        return self._keys
 
     @property
     def reimpose(self) -> bool:
@@ -321,7 +357,15 @@ def decode_ghost(data, *, frames=None, progress=False, workers: int | None = Non
     if sel.size == 0:
         raise UsageError("no frame selected")
     want = np.unique(sel)
-    inner = decode(bytes(g.inner), frames=want, progress=progress, workers=workers)
+    # the full faces decode in another process while this one decodes the ghost
+    mv, _ = dec._conn
+    pool, job = _background(_faces_task, bytes(mv), p.n_vertices, p.n_faces)
+    try:
+        inner = decode(bytes(g.inner), frames=want, progress=progress, workers=workers)
+    finally:
+        faces = _finish(pool, job)
+    dec.faces = faces
+    dec.ghost_faces = inner.faces
     G = inner.vertices  # (len(want), g, 3), world positions
     out = np.empty((want.size, p.n_vertices, 3))
     tasks, slots = [], []
@@ -343,6 +387,11 @@ def decode_ghost(data, *, frames=None, progress=False, workers: int | None = Non
     pos = np.searchsorted(want, sel)
     X = out if np.array_equal(want, sel) else out[pos]
     return Animation(X, dec.faces, times=inner.times, fps=inner.fps, name=inner.name)
+
+
+def _faces_task(data: bytes, n_vertices: int, n_faces: int) -> np.ndarray:
+    """Decode the full faces (a worker task)."""
+    return _guard(decode_connectivity, data, n_vertices, n_faces, where=("CONNECTIVITY", None))
 
 
 def _guarded_transfer(*args):
@@ -439,7 +488,8 @@ def detail_bits(K: np.ndarray, F: np.ndarray, lowest: int) -> int:
     of its own loses its weight in the transfer's Poisson solve, and a vertex left on such
     triangles only drifts (horse_gallop refined once, exact ghost: 10 bits flatten 4.1 %
     of the triangles and give KG 23 %, 11 bits 1.0 % and 4.3 %, 12 bits 0.28 % and
-    0.373 %, 13 bits 0.05 % and 0.363 %): at most :data:`MAX_FLATTENED` of them."""
+    0.373 %, 13 bits 0.05 % and 0.363 %; refined twice: 12 bits 0.90 % and 4.5 %, 13 bits
+    0.18 % and 0.72 %): at most :data:`MAX_FLATTENED` of them."""
     K = np.asarray(K, dtype=np.float64)
     if K.ndim == 2:
         K = K[None]
@@ -477,21 +527,54 @@ def default_details(n_frames: int) -> int:
     return int(max(1, min(MAX_DETAILS, -(-n_frames // FRAMES_PER_DETAIL))))
 
 
-def _reconstruct(keys, F, kept, Fg, reimpose, details, labels, G, workers):
-    """The decoder's full frames ``(F, n, 3)`` from ghost frames ``G`` (world)."""
-    n_frames = G.shape[0]
-    out = np.empty((n_frames, keys.shape[1], 3))
-    tasks, slots = [], []
-    for d in range(details.size):
-        mine = np.flatnonzero(labels == d)
-        coded = mine[mine != details[d]]
-        out[details[d]] = keys[d]
-        if coded.size:
-            tasks.append((keys[d], F, kept, Fg, reimpose, G[coded]))
-            slots.append(coded)
-    for coded, X in zip(slots, run_tasks(_transfer_task, tasks, workers), strict=True):
-        out[coded] = X
-    return out
+class _Reconstruction:
+    """The decoder's full-resolution frames from ghost frames, on the encoder's side: one
+    detail transfer per detail key-frame, factored once for every use."""
+
+    def __init__(self, keys, F, kept, Fg, reimpose: bool, details, labels):
+        self.keys, self.details, self.labels = keys, details, labels
+        self.states = [_detail_state(keys[d], F, kept, Fg, reimpose)
+                       for d in range(details.size)]
+
+    def coded(self, d: int, limit: int | None = None) -> np.ndarray:
+        """Frames of detail key-frame ``d`` that the transfer makes (``limit``: at most
+        that many, evenly spaced)."""
+        mine = np.flatnonzero(self.labels == d)
+        mine = mine[mine != self.details[d]]
+        if limit is not None and mine.size > limit:
+            mine = mine[np.unique(np.linspace(0, mine.size - 1, limit).round().astype(int))]
+        return mine
+
+    def error2(self, X: np.ndarray, G: np.ndarray, limit: int | None = None) -> float:
+        """Squared error of the reconstruction of ``X`` from ghost frames ``G`` (frames of
+        a subset stand for their cluster's others when ``limit`` is given)."""
+        total = 0.0
+        with threadpool_limits(limits=1):  # as the decoder's tasks: the same bits
+            for d in range(self.details.size):
+                total += float(((X[self.details[d]] - self.keys[d]) ** 2).sum())
+                everyone = self.coded(d)
+                mine = self.coded(d, limit)
+                if not mine.size:
+                    continue
+                e = sum(float(((X[f] - Y) ** 2).sum())
+                        for f, Y in zip(mine, self.states[d].transfer(G[mine]), strict=True))
+                total += e * everyone.size / mine.size
+        return total
+
+    def frames(self, G: np.ndarray) -> np.ndarray:
+        """All full frames ``(F, n, 3)``."""
+        out = np.empty((G.shape[0], self.keys.shape[1], 3))
+        with threadpool_limits(limits=1):
+            for d in range(self.details.size):
+                out[self.details[d]] = self.keys[d]
+                mine = self.coded(d)
+                if mine.size:
+                    out[mine] = self.states[d].transfer(G[mine])
+        return out
+
+
+#: Frames per detail key-frame on which the transfer's floor is measured.
+FLOOR_FRAMES = 12
 
 
 def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = None,
@@ -538,15 +621,17 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
     D = detail_frames.size
     lowest = MIN_DETAIL_BITS if p.keyframe_bits is None else int(p.keyframe_bits)
     bits = detail_bits(X[detail_frames], F, lowest)
+    # The full connectivity (exact face order: the slowest coder on big meshes) is coded
+    # by another process meanwhile.
+    pool, conn_job = _background(encode_connectivity, F, n)
     key_bytes, keys = encode_keyframes(X[detail_frames], F, bits=bits)
-    conn = encode_connectivity(F, n)
+    rec = _Reconstruction(keys, F, kept, Fg, reimpose, detail_frames, labels)
     t_setup = time.perf_counter() - t0
 
     # The transfer's own floor: exact ghost frames, the decoded detail key-frames.
     denom = _kg_denominator(X)
     t = time.perf_counter()
-    floor = _kg(X, _reconstruct(keys, F, kept, Fg, reimpose, detail_frames, labels, G,
-                                workers), denom)
+    floor = 100.0 * np.sqrt(rec.error2(X, G, FLOOR_FRAMES)) / denom
     t_floor = time.perf_counter() - t
 
     targets = p.targets
@@ -556,7 +641,8 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
         from .params import DEFAULT_TARGET_KG
 
         (kind, target), = (targets or {"kg": DEFAULT_TARGET_KG}).items()
-    overhead = len(conn) + len(key_bytes) + 64 + 4 * kept.size // 8
+    # the full mesh's part of the stream (the connectivity: about 14 bits a vertex)
+    overhead = 14 * n // 8 + len(key_bytes) + 64 + 4 * kept.size // 8
     fv_full = n_frames * n
     fv_ghost = n_frames * kept.size
 
@@ -585,28 +671,30 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
     if kind == "lr":
         from ..metrics import lr_error
 
-        Xf = _reconstruct(keys, F, kept, Fg, reimpose, detail_frames, labels, G, workers)
-        lr_floor = float(lr_error(X, Xf, F))
-        del Xf
+        lr_floor = float(lr_error(X, rec.frames(G), F))
     for k in ("target_kg", "target_bpvf", "target_lr"):
         inner_params.pop(k, None)
     if kind is not None:
         inner_params.update(inner_target(1.0))
     attempts = []
+    conn = None
     for _attempt in range(2):
         inner_stats: dict = {}
         inner = encode(ghost_anim, stats=inner_stats, workers=workers, progress=progress,
                        ghost=False, **inner_params)
         G_hat = decode(inner, workers=workers).vertices
-        X_hat = _reconstruct(keys, F, kept, Fg, reimpose, detail_frames, labels, G_hat,
-                             workers)
-        kg = _kg(X, X_hat, denom)
         lr = None
         if kind == "lr":
             from ..metrics import lr_error
 
+            X_hat = rec.frames(G_hat)
+            kg = _kg(X, X_hat, denom)
             lr = float(lr_error(X, X_hat, F))
-        del X_hat
+            del X_hat
+        else:
+            kg = 100.0 * np.sqrt(rec.error2(X, G_hat)) / denom
+        if conn is None:
+            conn = _finish(pool, conn_job)
         flags = GhostFlags.REIMPOSE if reimpose else GhostFlags.NONE
         payload = write_ghost(flags, kept, detail_frames, labels, key_bytes, inner)
         sp = read_params(_section(inner, SectionTag.PARAMS), 0)
@@ -652,6 +740,32 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
             "auto": False,
         }
     return data
+
+
+def _background(fn, *args):
+    """Start ``fn(*args)`` in another process (fork, where it is safe); return the pool
+    and the future (or ``(None, args)`` to run it later, in this process)."""
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from .parallel import default_workers
+
+    if default_workers(2) < 2 or "fork" not in mp.get_all_start_methods() or os.name != "posix":
+        return None, (fn, args)
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"))
+    return pool, pool.submit(fn, *args)
+
+
+def _finish(pool, job):
+    """The result of :func:`_background`'s job."""
+    if pool is None:
+        fn, args = job
+        return fn(*args)
+    try:
+        return job.result()
+    finally:
+        pool.shutdown()
 
 
 def _section(data: bytes, tag: SectionTag) -> memoryview:
