@@ -181,6 +181,162 @@ def speed_targets(eigen: list[dict], codec: list) -> list[str]:
     return out
 
 
+#: (label, source, refine levels, encode parameters, note) of the big-mesh section.
+BIG_RUNS = [
+    ("horse ×2, auto", "horse_gallop/horse_gallop.npz", 2, {"target_kg": 1.0},
+     "issue 10 target: refine(horse_gallop, 2, 1.0), KG ≤ 1 %; the ghost is chosen by "
+     "itself"),
+    ("horse ×1, ghost", "horse_gallop/horse_gallop.npz", 1, {"target_kg": 1.0, "ghost": True},
+     "refined once, ghost of 10000 vertices"),
+    ("horse ×1, full resolution", "horse_gallop/horse_gallop.npz", 1,
+     {"target_kg": 1.0, "ghost": False},
+     "refined once, the codec on the full mesh (the canonical slicing solver)"),
+]
+
+_BIG_MAKE = r"""
+import sys, time
+import numpy as np
+from spectramesh import io
+from spectramesh.datasets import refine
+a = io.read(sys.argv[1])
+t0 = time.perf_counter()
+b = refine(a, int(sys.argv[2]), 1.0)
+np.savez(sys.argv[3], vertices=b.vertices, faces=b.faces)
+print("RESULT " + __import__("json").dumps({"refine_s": time.perf_counter() - t0,
+      "frames": b.n_frames, "vertices": b.n_vertices}))
+"""
+
+_BIG_ENCODE = r"""
+import json, resource, sys, time
+from spectramesh import codec, io
+anim = io.read(sys.argv[1])
+params = json.loads(sys.argv[3])
+t0 = time.perf_counter(); stats = {}
+data = codec.encode(anim, stats=stats, **params)
+t_enc = time.perf_counter() - t0
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+open(sys.argv[2], "wb").write(data)
+from spectramesh.cli_codec import plan_text
+gh = stats.get("ghost")
+print("RESULT " + json.dumps({"encode_s": t_enc, "encode_peak_mb": peak, "bytes": len(data),
+      "plan": plan_text(stats), "ghost": gh, "target_met": stats.get("target_met")},
+      default=str))
+"""
+
+_BIG_DECODE = r"""
+import json, os, resource, sys, time
+from spectramesh import codec, io
+from spectramesh.cli import evaluate
+data = open(sys.argv[1], "rb").read()
+t0 = time.perf_counter()
+dec = codec.decode(data)
+t_dec = time.perf_counter() - t0
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+info = codec.stream_info(data)
+anim = io.read(sys.argv[2])
+res = evaluate(anim, dec, stream_bytes=len(data))
+res.update(decode_s=t_dec, decode_peak_mb=peak,
+           bpvf_without_connectivity=info["bpvf_without_connectivity"],
+           sections={k: v["bpvf"] for k, v in info["sections"].items()},
+           load=os.getloadavg()[0])
+print("RESULT " + json.dumps(res))
+"""
+
+
+def _child(code: str, *args) -> dict:
+    proc = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+                          text=True, timeout=7200)
+    for line in proc.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    raise RuntimeError(f"benchmark child failed:\n{proc.stderr[-3000:]}")
+
+
+def run_big(only=None) -> list[dict]:
+    """The big-mesh runs: each input made by refine() once, then encode and decode in
+    their own processes (their own peak memory)."""
+    import tempfile
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="smsh-big-") as tmp:
+        made: dict = {}
+        for label, rel, levels, params, note in BIG_RUNS:
+            if only and label not in only:
+                continue
+            src = DATA / rel
+            if not src.exists():
+                print(f"big {label}: skipped ({src} absent)", file=sys.stderr)
+                rows.append({"label": label, "note": note, "skipped": True})
+                continue
+            key = (rel, levels)
+            if key not in made:
+                path = Path(tmp) / f"in{len(made)}.npz"
+                made[key] = (path, _child(_BIG_MAKE, src, levels, path))
+            path, info = made[key]
+            out = Path(tmp) / "s.smsh"
+            load0 = os.getloadavg()[0]
+            r = {"label": label, "note": note, "params": params, **info}
+            r.update(_child(_BIG_ENCODE, path, out, json.dumps(params)))
+            r.update(_child(_BIG_DECODE, out, path))
+            r["load"] = 0.5 * (load0 + r["load"])
+            print(f"big {label}: {r['bpvf']:.3f} bpvf, KG {r['kg']:.3f} %, encode "
+                  f"{r['encode_s']:.0f} s, decode {r['decode_s']:.0f} s", file=sys.stderr)
+            rows.append(r)
+    return rows
+
+
+def big_table(rows: list[dict]) -> list[str]:
+    lines = ["| run | frames × V | plan | bpvf (all) | bpvf w/o conn. | KG % | LR | LR_rel % | "
+             "encode s | decode s | ms/frame | encode peak MB | decode peak MB | load |",
+             "|---" * 14 + "|"]
+    for r in rows:
+        if r.get("skipped"):
+            lines.append(f"| {r['label']} | skipped: data absent |" + " |" * 12)
+            continue
+        lines.append(
+            f"| {r['label']} | {r['frames']} × {r['vertices']} | {r['plan']} | "
+            f"{r['bpvf']:.3f} | {r['bpvf_without_connectivity']:.3f} | {r['kg']:.3f} | "
+            f"{r['lr']:.4g} | {r['lr_rel']:.3f} | {r['encode_s']:.0f} | {r['decode_s']:.0f} | "
+            f"{1000 * r['decode_s'] / r['frames']:.0f} | {r['encode_peak_mb']:.0f} | "
+            f"{r['decode_peak_mb']:.0f} | {r['load']:.1f} |")
+    lines.append("")
+    for r in rows:
+        lines.append(f"- **{r['label']}**: {r['note']}.")
+    return lines
+
+
+def big_budget(rows: list[dict]) -> list[str]:
+    """Where the bits of the ghost streams go (bpvf per part)."""
+    out = []
+    for r in rows:
+        if r.get("skipped") or not r.get("ghost"):
+            continue
+        sec = r["sections"]
+        inner = sum(v for k, v in sec.items() if k.startswith("inner "))
+        g = r["ghost"]
+        out.append(f"- {r['label']}: full connectivity {sec.get('CONNECTIVITY', 0):.3f}, "
+                   f"detail key-frames {sec.get('DETAIL_KEYFRAMES', 0):.3f} "
+                   f"({len(g['detail_keyframes'])} at {g['detail_bits']} bits), ghost record "
+                   f"{sec.get('GHOST', 0):.3f}, inner stream {inner:.3f} bpvf; the "
+                   f"transfer's own floor (exact ghost) KG {g['floor_kg']:.3f} %.")
+    return out
+
+
+def big_targets(rows: list[dict]) -> list[str]:
+    r = next((x for x in rows if x["label"] == "horse ×2, auto" and not x.get("skipped")),
+             None)
+    if r is None:
+        return []
+    gib = 1024.0
+    ok = (r["encode_s"] <= 300 and r["decode_s"] <= 120 and r["encode_peak_mb"] <= 6 * gib
+          and r["decode_peak_mb"] <= 6 * gib and r["bpvf"] <= 1.0 and r["kg"] <= 1.0)
+    return [f"- horse_gallop refined twice ({r['vertices']} vertices × {r['frames']} frames): "
+            f"encode {r['encode_s']:.0f} s (≤ 300), decode {r['decode_s']:.0f} s (≤ 120), "
+            f"peak {r['encode_peak_mb'] / gib:.2f} / {r['decode_peak_mb'] / gib:.2f} GiB "
+            f"(≤ 6), {r['bpvf']:.3f} bpvf (≤ 1.0) at KG {r['kg']:.3f} % (≤ 1): "
+            f"**{'met' if ok else 'missed'}** (load average {r['load']:.1f} on 2 cores)."]
+
+
 def _store(name: str, obj) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     tmp = RESULTS / f".{name}.tmp"
@@ -195,11 +351,12 @@ def _load(name: str, default):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--sections", nargs="*", default=["eigen", "codec", "rd"],
-                    choices=["eigen", "codec", "rd", "none"],
+    ap.add_argument("--sections", nargs="*", default=["eigen", "codec", "rd", "big"],
+                    choices=["eigen", "codec", "rd", "big", "none"],
                     help="sections to run now; the page is rendered from the stored "
                          "results of every section (docs/bench/)")
-    ap.add_argument("--only", nargs="*", help="sequence names to run (codec section)")
+    ap.add_argument("--only", nargs="*",
+                    help="sequence names to run (codec section) or run labels (big section)")
     ap.add_argument("--quick", action="store_true", help="rd: a few points per codec")
     ap.add_argument("-o", "--output", type=Path, default=OUT)
     args = ap.parse_args(argv)
@@ -248,6 +405,16 @@ def main(argv=None) -> int:
         else:
             print("rd: skipped (no sequence present)", file=sys.stderr)
 
+    if "big" in run:
+        prev = _load("big.json", {"rows": []})["rows"]
+        rows = run_big(args.only)
+        fresh = {r["label"] for r in rows}
+        rows += [r for r in prev if r["label"] not in fresh]
+        order = [b[0] for b in BIG_RUNS]
+        rows.sort(key=lambda r: order.index(r["label"]) if r["label"] in order else 99)
+        _store("big.json", {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                            "machine": machine(), "version": __version__, "rows": rows})
+
     eigen = _load("eigen.json", {"rows": []})
     codec = _load("codec.json", {"rows": []})
     text = [
@@ -292,6 +459,31 @@ def main(argv=None) -> int:
             "Speed targets (issue 4), from these runs:",
             "",
             *speed_targets(eigen["rows"], [tuple(r) for r in codec["rows"]]),
+            "",
+        ]
+    big = _load("big.json", {"rows": []})
+    if big["rows"]:
+        text += [
+            "## Big meshes: the ghost scheme against full resolution",
+            "",
+            f"Run {big['when']}, spectramesh {big['version']}, on {big['machine']}.",
+            "",
+            "Inputs made by `spectramesh.datasets.refine(horse_gallop, levels, 1.0)` (Loop "
+            "subdivision plus detail carried in the triangles' frames). Encode and decode "
+            "each run in a fresh process: times are wall clock, peak memory is that "
+            "process's maximum resident set (the encoder's includes reading the input). "
+            "*load* is the machine's load average during the run (other jobs share it). "
+            "The plan column is the encoder's summary line. See docs/big-meshes.md.",
+            "",
+            *big_table(big["rows"]),
+            "",
+            "Where the bits go (bpvf):",
+            "",
+            *big_budget(big["rows"]),
+            "",
+            "Targets (issue 10), from these runs:",
+            "",
+            *big_targets(big["rows"]),
             "",
         ]
     if (RESULTS / "rd" / "rd.csv").exists():
