@@ -243,6 +243,84 @@ print("RESULT " + json.dumps(res))
 """
 
 
+#: (label, file, clusters, bases) of the basis-route comparison: the codec's fixed
+#: settings with the exact canonical basis against the two-level one.
+BASIS_RUNS = [("samba", "samba/samba.npz", 6, 600)]
+
+_BASIS_CHILD = r"""
+import json, os, sys, time
+import numpy as np
+from spectramesh import codec, io
+from spectramesh.cli import evaluate
+path, J, K, route = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+extra = 0
+if route == "twolevel":
+    # what a stream would be with the two-level basis on both sides (no format has it)
+    from spectramesh.codec import decoder, encoder
+    from spectramesh.spectral.twolevel import TwoLevelBasis
+    encoder._basis_of = lambda K_, F_, k, mass: TwoLevelBasis(K_, F_, k, mass=mass)
+    decoder.SpectralBasis = lambda K_, F_, k, mass="voronoi": TwoLevelBasis(K_, F_, k, mass=mass)
+anim = io.read(path)
+t0 = time.perf_counter(); stats = {}
+data = codec.encode(anim, clusters=J, bases=K, stats=stats)
+t_enc = time.perf_counter() - t0
+load = os.getloadavg()[0]
+t0 = time.perf_counter()
+dec = codec.decode(data)
+t_dec = time.perf_counter() - t0
+if route == "twolevel":
+    # the bits a stream would need to send the ghosts (gaps and ghost connectivity)
+    from spectramesh.coding import entropy
+    from spectramesh.coding.connectivity import encode_connectivity
+    from spectramesh.geometry.simplify import qem_decimation
+    from spectramesh.codec.decoder import Decoder
+    for Kf in Decoder(data).keys:
+        d = qem_decimation(Kf, anim.faces, int(0.6 * anim.n_vertices))
+        gaps = np.diff(np.concatenate([[-1], d.kept])) - 1
+        extra += len(entropy.encode_ints(gaps)) + len(encode_connectivity(d.faces, d.n_ghost))
+res = evaluate(anim, dec, stream_bytes=len(data))
+res.update(route=route, encode_s=t_enc, decode_s=t_dec, ghost_record_bytes=extra,
+           load=0.5 * (load + os.getloadavg()[0]))
+print("RESULT " + json.dumps(res))
+"""
+
+
+def run_basis_routes() -> list[dict]:
+    rows = []
+    for name, rel, J, K in BASIS_RUNS:
+        src = DATA / rel
+        if not src.exists():
+            print(f"basis {name}: skipped ({src} absent)", file=sys.stderr)
+            continue
+        for route in ("exact", "twolevel"):
+            r = _child(_BASIS_CHILD, src, J, K, route)
+            r.update(sequence=name, clusters=J, bases=K)
+            print(f"basis {name} {route}: {r['bpvf']:.4f} bpvf, KG {r['kg']:.4f} %, decode "
+                  f"{r['decode_s']:.1f} s", file=sys.stderr)
+            rows.append(r)
+    return rows
+
+
+def basis_table(rows: list[dict]) -> list[str]:
+    lines = ["| sequence | J × K | basis | bpvf | KG % | LR | encode s | decode s | ms/frame | "
+             "+ghost record bpvf | load |", "|---" * 11 + "|"]
+    base = {r["sequence"]: r for r in rows if r["route"] == "exact"}
+    for r in rows:
+        extra = 8.0 * r["ghost_record_bytes"] / (r["frames"] * r["vertices"])
+        rel = ""
+        b = base.get(r["sequence"])
+        if b is not None and r is not b:
+            rel = (f" ({100 * (r['bpvf'] / b['bpvf'] - 1):+.1f} % bpvf, "
+                   f"{100 * (r['kg'] / b['kg'] - 1):+.1f} % KG, "
+                   f"{100 * (r['decode_s'] / b['decode_s'] - 1):+.0f} % decode time)")
+        lines.append(
+            f"| {r['sequence']} | {r['clusters']} × {r['bases']} | {r['route']}{rel} | "
+            f"{r['bpvf']:.4f} | {r['kg']:.4f} | {r['lr']:.4g} | {r['encode_s']:.1f} | "
+            f"{r['decode_s']:.1f} | {1000 * r['decode_s'] / r['frames']:.0f} | "
+            f"{extra:.4f} | {r['load']:.1f} |")
+    return lines
+
+
 def _child(code: str, *args) -> dict:
     proc = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
                           text=True, timeout=7200)
@@ -356,7 +434,8 @@ def main(argv=None) -> int:
                     help="sections to run now; the page is rendered from the stored "
                          "results of every section (docs/bench/)")
     ap.add_argument("--only", nargs="*",
-                    help="sequence names to run (codec section) or run labels (big section)")
+                    help="sequence names to run (codec section), or run labels and 'basis' "
+                    "(big section)")
     ap.add_argument("--quick", action="store_true", help="rd: a few points per codec")
     ap.add_argument("-o", "--output", type=Path, default=OUT)
     args = ap.parse_args(argv)
@@ -406,14 +485,18 @@ def main(argv=None) -> int:
             print("rd: skipped (no sequence present)", file=sys.stderr)
 
     if "big" in run:
-        prev = _load("big.json", {"rows": []})["rows"]
+        prev = _load("big.json", {"rows": [], "basis": []})
+        basis = (run_basis_routes() if not args.only or "basis" in args.only
+                 else prev.get("basis", []))
         rows = run_big(args.only)
+        prev = prev["rows"]
         fresh = {r["label"] for r in rows}
         rows += [r for r in prev if r["label"] not in fresh]
         order = [b[0] for b in BIG_RUNS]
         rows.sort(key=lambda r: order.index(r["label"]) if r["label"] in order else 99)
         _store("big.json", {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                            "machine": machine(), "version": __version__, "rows": rows})
+                            "machine": machine(), "version": __version__, "rows": rows,
+                            "basis": basis})
 
     eigen = _load("eigen.json", {"rows": []})
     codec = _load("codec.json", {"rows": []})
@@ -484,6 +567,21 @@ def main(argv=None) -> int:
             "Targets (issue 10), from these runs:",
             "",
             *big_targets(big["rows"]),
+            "",
+        ]
+    if big.get("basis"):
+        text += [
+            "### The basis computed on a ghost and carried to the full mesh",
+            "",
+            "The codec's fixed settings on samba, once with the exact canonical basis "
+            "(today's streams) and once with the two-level basis "
+            "(`spectramesh.spectral.twolevel`: the canonical basis of a QEM ghost of 60 % "
+            "of the vertices, 1.3 K vectors, prolonged and refined by Rayleigh–Ritz on the "
+            "full mesh) on both sides, in separate processes one after the other. No stream "
+            "format carries the two-level basis: *+ghost record* is what sending its ghosts "
+            "would add.",
+            "",
+            *basis_table(big["basis"]),
             "",
         ]
     if (RESULTS / "rd" / "rd.csv").exists():

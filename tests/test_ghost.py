@@ -265,3 +265,28 @@ def test_damaged_ghost_streams_raise_format_errors(stream):
     extra = [(t, bytes(mv)) for t, mv in sections] + [(SectionTag.MOTION, b"\x00")]
     with pytest.raises(FormatError):
         spectramesh.decode(write_container(None, extra), workers=1)
+
+
+def test_ghost_ritz_basis_is_canonical_and_close_to_the_exact_one(refined):
+    from threadpoolctl import threadpool_limits
+
+    from spectramesh.geometry.laplacian import massmatrix
+    from spectramesh.geometry.simplify import qem_decimation
+    from spectramesh.spectral import SpectralBasis
+    from spectramesh.spectral.twolevel import ghost_ritz_basis
+
+    V, F = refined.vertices[0], refined.faces
+    dec = qem_decimation(V, F, 1200)
+    lam, U = ghost_ritz_basis(V, F, dec.kept, dec.faces, 60)
+    m = massmatrix(V, F).diagonal()
+    np.testing.assert_allclose(U.T @ (m[:, None] * U), np.eye(60), atol=1e-9)
+    with threadpool_limits(limits=2):
+        lam2, U2 = ghost_ritz_basis(V, F, dec.kept, dec.faces, 60)
+    np.testing.assert_array_equal(U, U2)
+    exact = SpectralBasis(V, F, 60)
+    assert (lam >= exact.evals - 1e-9 * exact.evals.max()).all()  # Ritz values lie above
+    assert lam[-1] < 1.2 * exact.evals[-1]
+    # the low-pass of another frame is about as good as the exact basis's
+    X = refined.vertices[5]
+    err = lambda B: np.sqrt((((X - B @ (B.T @ (m[:, None] * X))) ** 2).sum(1) * m).sum())
+    assert err(U) < 1.1 * err(exact.U)
