@@ -290,3 +290,22 @@ def test_ghost_ritz_basis_is_canonical_and_close_to_the_exact_one(refined):
     X = refined.vertices[5]
     err = lambda B: np.sqrt((((X - B @ (B.T @ (m[:, None] * X))) ** 2).sum(1) * m).sum())
     assert err(U) < 1.1 * err(exact.U)
+
+
+@pytest.mark.parametrize("ext", ["pc2", "mdd"])
+def test_cli_decode_writes_point_caches_frame_by_frame(tmp_path, refined, stream, ext):
+    from spectramesh import io
+    from spectramesh.cli import main
+
+    src = tmp_path / "s.smsh"
+    src.write_bytes(stream)
+    out = tmp_path / f"s.{ext}"
+    assert main(["-q", "decode", str(src), "-o", str(out)]) == 0
+    back = io.read(out, faces=refined.faces)
+    full = spectramesh.decode(stream, workers=1)
+    np.testing.assert_allclose(back.vertices, full.vertices.astype(np.float32), rtol=0,
+                               atol=1e-6 * metrics.bbox_diagonal(full.vertices))
+    part = tmp_path / f"p.{ext}"
+    assert main(["-q", "decode", str(src), "-o", str(part), "--frames", "3:7"]) == 0
+    assert io.read(part, faces=refined.faces).n_frames == 4
+    assert main(["-q", "decode", str(src), "-o", str(part)]) != 0  # exists: not clobbered

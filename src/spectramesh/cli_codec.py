@@ -329,6 +329,56 @@ def _decode_name(fmt: str):
     return name
 
 
+def _cache_format(path: str) -> str | None:
+    """``"pc2"`` or ``"mdd"`` when ``path`` names a point cache, else None."""
+    low = str(path).lower()
+    return next((k for k in ("pc2", "mdd") if low.endswith("." + k)), None)
+
+
+class _Decoded:
+    """What the summary needs of an animation that went to disk frame by frame."""
+
+    def __init__(self, n_frames: int, n_vertices: int, n_faces: int):
+        self.n_frames, self.n_vertices, self.n_faces = n_frames, n_vertices, n_faces
+
+
+def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force: bool):
+    """Decode ``data`` straight into a PC2/MDD file (atomically); return a summary of the
+    animation written and the bytes written."""
+    import numpy as np
+
+    from .codec import decode_frames
+    from .codec.decoder import _frame_selection
+    from .io._atomic import atomic_path
+    from .io.pointcache import PC2_DEFAULT_FPS, CacheWriter
+
+    n = int(info["frames"])
+    sel = _frame_selection(frames, n)
+    if sel.size == 0:
+        raise UsageError("no frame selected")
+    fps = info.get("fps") or PC2_DEFAULT_FPS
+    all_times = _stream_times(data)
+    t = (all_times if all_times is not None else np.arange(n) / fps)[sel]
+    with atomic_path(out, force=force) as tmp:
+        with open(tmp, "wb") as fh:
+            w = CacheWriter(fh, kind, sel.size, int(info["vertices"]), t, fps)
+            for _, X in decode_frames(data, sel):
+                w.write(X)
+            w.close()
+            fh.flush()
+            size = fh.tell()
+    return _Decoded(sel.size, int(info["vertices"]), int(info["faces"])), size
+
+
+def _stream_times(data: bytes):
+    """The frame times a stream carries (METADATA), or None."""
+    from .codec.decoder import ParsedStream
+    from .codec.ghost import GhostDecoder, is_ghost_stream
+
+    s = GhostDecoder(data).inner if is_ghost_stream(data) else ParsedStream(data)
+    return s.times
+
+
 def _cmd_decode(args) -> int:
     from . import io
 
@@ -367,16 +417,22 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
         refuse_existing(out, args.force)  # before the decode, not after
     with progress.step("read"), timed(times, "read_s"):
         data = read_input_bytes(job.input)
-    with progress.step("decode"), timed(times, "decode_s"):
-        anim = codec.decode(data, frames=frames, progress=progress.bar)
     info = codec.stream_info(data)
     q = None
-    if original is not None:
-        with progress.step("quality"), timed(times, "quality_s"):
-            sel = original.vertices if frames is None else original.vertices[frames]
-            q = _quality(Animation(sel, original.faces), anim, len(data))
-    with progress.step("write"), timed(times, "write_s"):
-        out_bytes = write_animation(out, anim, fmt, force=args.force)
+    if original is None and out != STDIO and _cache_format(out) is not None:
+        # a point cache is written frame by frame as the frames are decoded
+        with progress.step("decode"), timed(times, "decode_s"):
+            anim, out_bytes = _decode_to_cache(data, out, _cache_format(out), frames,
+                                               info, args.force)
+    else:
+        with progress.step("decode"), timed(times, "decode_s"):
+            anim = codec.decode(data, frames=frames, progress=progress.bar)
+        if original is not None:
+            with progress.step("quality"), timed(times, "quality_s"):
+                sel = original.vertices if frames is None else original.vertices[frames]
+                q = _quality(Animation(sel, original.faces), anim, len(data))
+        with progress.step("write"), timed(times, "write_s"):
+            out_bytes = write_animation(out, anim, fmt, force=args.force)
     times["ms_per_frame"] = 1000.0 * times["decode_s"] / anim.n_frames
     times["total_s"] = time.perf_counter() - t_start
 

@@ -252,6 +252,59 @@ def write_mdd(path: str | os.PathLike, animation: Animation, *, write_mesh: bool
                  force)
 
 
+class CacheWriter:
+    """Write a PC2 or MDD point cache one frame at a time (the decoder's frames as they
+    come: memory holds one frame, not the animation).
+
+    Parameters
+    ----------
+    fh : binary file
+        Open for writing, at its start.
+    kind : {"pc2", "mdd"}
+    n_frames, n_points : int
+        What the header declares; exactly ``n_frames`` frames must follow.
+    times : (n_frames,) float64
+        Frame times in seconds (MDD stores them; PC2 its first one as a frame number).
+    fps : float
+        Frame rate (PC2's frame numbers).
+    """
+
+    def __init__(self, fh, kind: str, n_frames: int, n_points: int, times: np.ndarray,
+                 fps: float):
+        if kind not in ("pc2", "mdd"):
+            raise UsageError(f"not a point cache format: {kind!r}")
+        self.fh, self.kind, self.n_points = fh, kind, int(n_points)
+        self.left = int(n_frames)
+        times = np.asarray(times, dtype=np.float64)
+        if kind == "pc2":
+            head = np.zeros((), dtype=_PC2_HEADER)
+            head["magic"], head["version"], head["points"] = PC2_MAGIC, 1, n_points
+            head["start"], head["rate"], head["samples"] = (
+                float(times[0]) * fps if times.size else 0.0, 1.0, n_frames)
+            fh.write(head.tobytes())
+        else:
+            head = np.zeros((), dtype=_MDD_HEADER)
+            head["frames"], head["points"] = n_frames, n_points
+            fh.write(head.tobytes() + times.astype(">f4").tobytes())
+        self._dtype = "<f4" if kind == "pc2" else ">f4"
+
+    def write(self, X: np.ndarray) -> None:
+        """Append one frame ``(n_points, 3)``."""
+        X = np.asarray(X)
+        if X.shape != (self.n_points, 3):
+            raise InconsistentFramesError(f"a frame of shape {X.shape}, the cache has "
+                                          f"{self.n_points} points")
+        if self.left <= 0:
+            raise InconsistentFramesError("more frames than the header declares")
+        self.fh.write(np.ascontiguousarray(X, dtype=self._dtype).tobytes())
+        self.left -= 1
+
+    def close(self) -> None:
+        """Check that every declared frame was written."""
+        if self.left:
+            raise InconsistentFramesError(f"{self.left} declared frames were not written")
+
+
 # The temporary name spectramesh.io._atomic gives a file: ".<stem>.<random>.tmp<suffixes>".
 _ATOMIC_TMP = re.compile(r"^\.(?P<stem>.+)\.[A-Za-z0-9_]+\.tmp(?:\.[^.]+){1,2}$")
 
@@ -272,4 +325,4 @@ def _write_cache(path, header: bytes, X: np.ndarray, animation: Animation, write
         fh.write(np.ascontiguousarray(X).tobytes())
 
 
-__all__ = ["read_pc2", "read_mdd", "write_pc2", "write_mdd", "PC2_DEFAULT_FPS"]
+__all__ = ["CacheWriter", "read_pc2", "read_mdd", "write_pc2", "write_mdd", "PC2_DEFAULT_FPS"]
