@@ -19,15 +19,26 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("SPECTRAMESH_DATA", ROOT.parent / "shared" / "data"))
 OUT = ROOT / "docs" / "benchmarks.md"
 
-#: (sequence, file, clusters, bases, note): the paper's settings where it gives them
-#: (Tables 2 and 3), the codec's defaults elsewhere.
+#: (sequence, file, encode parameters, note): the paper's settings where it gives them
+#: (Tables 2 and 3) or format 1.0's defaults (the fixed predictive coder: "before"), and
+#: the encoder's own choice without any option (rate control at its default KG: "after").
 CODEC_RUNS = [
-    ("horse_gallop", "horse_gallop/horse_gallop.npz", 2, 800,
-     "paper Table 2/3: 2 clusters, 800 bases"),
-    ("samba", "samba/samba.npz", 6, 600, "paper Table 2/3: 6 clusters, 600 bases"),
-    ("jump", "jump/jump.npz", None, None, "not in the paper's tables: codec defaults"),
-    ("chicken_crossing", "chicken_crossing/chicken_crossing.npz", None, None,
-     "not in the paper: codec defaults"),
+    ("horse_gallop", "horse_gallop/horse_gallop.npz", {"clusters": 2, "bases": 800},
+     "paper Table 2/3: 2 clusters, 800 bases (format 1.0 coder)"),
+    ("horse_gallop", "horse_gallop/horse_gallop.npz", {}, "no option: rate control"),
+    ("samba", "samba/samba.npz", {"clusters": 6, "bases": 600},
+     "paper Table 2/3: 6 clusters, 600 bases (format 1.0 coder)"),
+    ("samba", "samba/samba.npz", {}, "no option: rate control"),
+    ("jump", "jump/jump.npz", {"clusters": 7, "bases": 1000},
+     "format 1.0 defaults (7 clusters, 1000 bases)"),
+    ("jump", "jump/jump.npz", {}, "no option: rate control"),
+    ("chicken_crossing", "chicken_crossing/chicken_crossing.npz",
+     {"clusters": 10, "bases": 1000}, "format 1.0 defaults (10 clusters, 1000 bases)"),
+    ("chicken_crossing", "chicken_crossing/chicken_crossing.npz", {},
+     "no option: rate control"),
+    ("cesium_man_welded", "cesium_man/cesium_man_welded.npz", {"clusters": 2, "bases": 779},
+     "format 1.0 defaults (2 clusters, 779 bases)"),
+    ("cesium_man_welded", "cesium_man/cesium_man_welded.npz", {}, "no option: rate control"),
 ]
 
 _CHILD = r"""
@@ -35,12 +46,7 @@ import json, resource, sys, time
 import numpy as np
 from spectramesh import codec, io, metrics
 from spectramesh.cli import evaluate
-path, clusters, bases = sys.argv[1], sys.argv[2], sys.argv[3]
-params = {}
-if clusters != "None":
-    params["clusters"] = int(clusters)
-if bases != "None":
-    params["bases"] = int(bases)
+path, params = sys.argv[1], json.loads(sys.argv[2])
 anim = io.read(path)
 t0 = time.perf_counter(); stats = {}
 data = codec.encode(anim, stats=stats, **params)
@@ -50,7 +56,10 @@ dec = codec.decode(data)
 t_dec = time.perf_counter() - t0
 res = evaluate(anim, dec, stream_bytes=len(data))
 info = codec.stream_info(data)
-res.update(encode_s=t_enc, decode_s=t_dec, clusters=stats["clusters"], bases=max(stats["bases"]),
+plan = stats["plan"]
+res.update(encode_s=t_enc, decode_s=t_dec, clusters=stats["clusters"], plan=plan,
+           bases=max(stats["bases"]) if stats.get("bases") else None,
+           rank=plan.get("rank"), tool=plan["tool"],
            bpvf_without_connectivity=info["bpvf_without_connectivity"],
            sections={k: v["bpvf"] for k, v in info["sections"].items()},
            faces_exact=bool(np.array_equal(dec.faces, anim.faces)),
@@ -69,8 +78,8 @@ def machine() -> str:
             f"Python {v.get('python')}, numpy {v.get('numpy')}, scipy {v.get('scipy')}")
 
 
-def run_codec(path: Path, clusters, bases) -> dict:
-    proc = subprocess.run([sys.executable, "-c", _CHILD, str(path), str(clusters), str(bases)],
+def run_codec(path: Path, params: dict) -> dict:
+    proc = subprocess.run([sys.executable, "-c", _CHILD, str(path), json.dumps(params)],
                           capture_output=True, text=True, timeout=3600)
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
@@ -78,10 +87,19 @@ def run_codec(path: Path, clusters, bases) -> dict:
     raise RuntimeError(f"benchmark of {path} failed:\n{proc.stderr[-2000:]}")
 
 
+def _setting(r: dict) -> str:
+    tool = r.get("tool", "predictive")
+    if tool == "vertex_pca":
+        return f"vertex PCA: rank {r.get('rank')}"
+    if tool == "spectral_pca":
+        return f"spectral PCA: {r['clusters']} × {r['bases']}, rank {r.get('rank')}"
+    return f"predictive: {r['clusters']} × {r['bases']}"
+
+
 def codec_table(results: list[tuple[str, str, dict | None]]) -> list[str]:
     sec = ["KEYFRAMES", "CONNECTIVITY", "COEFFICIENTS", "MOTION"]
     lines = [
-        "| sequence | frames × V | J × K | bpvf (all) | bpvf w/o conn. | " +
+        "| sequence | frames × V | tool: J × K, rank | bpvf (all) | bpvf w/o conn. | " +
         " | ".join(s.lower() for s in sec) + " | other | KG % | LR | LR_rel % | STED | "
         "encode s | decode s | ms/frame | peak MB |",
         "|---" * (14 + len(sec) - 1) + "|",
@@ -93,7 +111,7 @@ def codec_table(results: list[tuple[str, str, dict | None]]) -> list[str]:
         parts = r["sections"]
         other = sum(v for k, v in parts.items() if k not in sec)
         lines.append(
-            f"| {name} | {r['frames']} × {r['vertices']} | {r['clusters']} × {r['bases']} | "
+            f"| {name} | {r['frames']} × {r['vertices']} | {_setting(r)} | "
             f"{r['bpvf']:.3f} | {r['bpvf_without_connectivity']:.3f} | "
             + " | ".join(f"{parts.get(s, 0.0):.3f}" for s in sec)
             + f" | {other:.3f} | {r['kg']:.3f} | {r['lr']:.4g} | {r['lr_rel']:.3f} | "
@@ -164,7 +182,8 @@ def speed_targets(eigen: list[dict], codec: list) -> list[str]:
     ref = {(r["sequence"], r["k"]): r for r in eigen}
     out = []
     s600 = ref.get(("samba", 600))
-    samba = next((r for n, _, r in codec if n == "samba" and r), None)
+    samba = next((r for n, _, r in codec if n == "samba" and r
+                  and r.get("tool", "predictive") == "predictive"), None)
     if s600:
         out.append(f"- K = 600 basis of samba frame 0: {s600['fast_s']:.2f} s against "
                    f"{s600['reference_s']:.2f} s for the reference: **{s600['ratio']:.1f}×** "
@@ -223,7 +242,7 @@ def main(argv=None) -> int:
                               "machine": machine(), "version": __version__, "rows": rows})
     if "codec" in run:
         results = []
-        for name, rel, J, K, note in CODEC_RUNS:
+        for name, rel, params, note in CODEC_RUNS:
             if args.only and name not in args.only:
                 continue
             path = DATA / rel
@@ -232,7 +251,7 @@ def main(argv=None) -> int:
                 results.append((name, note, None))
                 continue
             t0 = time.perf_counter()
-            r = run_codec(path, J, K)
+            r = run_codec(path, params)
             print(f"{name}: {r['bpvf']:.3f} bpvf, KG {r['kg']:.3f} % "
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
             results.append((name, note, r))
