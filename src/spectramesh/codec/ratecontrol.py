@@ -184,6 +184,12 @@ class VertexCandidate(_Candidate):
                      build=lambda: (self._stream(plan, blk.data), plan, kg, lr), ranks=(r,))
 
 
+#: Basis size of the spectral tool under rate control (at most a third of the vertices):
+#: measured on horse_gallop at KG 1 %, 700 bases code as small as 1000 (0.561 against
+#: 0.562 bpvf) and 400 only 8 % larger, while the basis costs the decoder about K^1.5;
+#: the finest qualities go to more clusters or to the vertex tool, not to more bases.
+SPECTRAL_BASES = 600
+
 #: Frames per cluster on which a spectral evaluation runs the transfer during the search.
 SUBSET_FRAMES = 24
 
@@ -536,7 +542,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         pt = run(cands[0])
         vertex_step = pt.step if pt is not None else None
     if ClusterTool.SPECTRAL_PCA in tools:
-        K = default_bases(n) if p.bases is None else int(p.bases)
+        K = min(SPECTRAL_BASES, default_bases(n)) if p.bases is None else int(p.bases)
         lay = _pca_layout(p.layout, ClusterTool.SPECTRAL_PCA)
         start = vertex_step
         if p.keyframe_bits is not None:
