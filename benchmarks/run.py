@@ -137,6 +137,74 @@ EIGEN_RUNS = [
 RD_RUNS = ["horse_gallop/horse_gallop.npz", "samba/samba.npz", "jump/jump.npz",
            "chicken_crossing/chicken_crossing.npz", "cesium_man/cesium_man_welded.npz"]
 
+#: The tool ablation (issue 9): each target coded with one tool only, with the encoder's
+#: choice, and with that choice but the key-frames at format 1.0's fixed 11 bits.
+TOOL_TARGETS = (1.0, 0.5)
+TOOL_VARIANTS = [
+    ("vertex PCA", {"tool": "vertex"}),
+    ("spectral PCA", {"tool": "spectral"}),
+    ("auto", {}),
+    ("spectral PCA, 11-bit key-frames", {"tool": "spectral", "keyframe_bits": 11}),
+]
+
+_TOOL_CHILD = r"""
+import json, resource, sys, time, warnings
+from spectramesh import codec, io, metrics
+path, params = sys.argv[1], json.loads(sys.argv[2])
+anim = io.read(path)
+t0 = time.perf_counter(); stats = {}
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    data = codec.encode(anim, stats=stats, **params)
+t_enc = time.perf_counter() - t0
+t0 = time.perf_counter()
+dec = codec.decode(data)
+t_dec = time.perf_counter() - t0
+info = codec.stream_info(data)
+print("RESULT " + json.dumps({
+    "bytes": len(data), "bpvf": info["bpvf"], "kg": metrics.kg_error(anim.vertices, dec.vertices),
+    "plan": stats["plan"], "target_met": stats.get("target_met", True),
+    "sections": {k: v["bpvf"] for k, v in info["sections"].items()},
+    "encode_s": t_enc, "decode_s": t_dec, "frames": anim.n_frames,
+    "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}))
+"""
+
+
+def run_tool(path: Path, params: dict) -> dict:
+    proc = subprocess.run([sys.executable, "-c", _TOOL_CHILD, str(path), json.dumps(params)],
+                          capture_output=True, text=True, timeout=3600)
+    for line in proc.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "failed"}
+
+
+def tools_table(rows: list[dict]) -> list[str]:
+    """bpvf (and KG reached) of each variant per sequence and target, and what the
+    encoder's choice saves against each single tool."""
+    names = [n for n, _ in TOOL_VARIANTS]
+    out = ["| sequence | KG target % | " + " | ".join(names) + " | chosen |",
+           "|---|---|" + "---|" * (len(names) + 1)]
+    for seq in dict.fromkeys(r["sequence"] for r in rows):
+        for t in TOOL_TARGETS:
+            cells, chosen = [], ""
+            for n in names:
+                r = next((x for x in rows if x["sequence"] == seq and x["target"] == t
+                          and x["variant"] == n), None)
+                if r is None or "error" in r:
+                    cells.append("—" if r is None else "failed")
+                    continue
+                miss = "" if r.get("target_met", True) else " (missed)"
+                cells.append(f"{r['bpvf']:.3f} ({r['kg']:.3f}){miss}")
+                if n == "auto":
+                    pl = r["plan"]
+                    chosen = pl["tool"] + (f", {pl['clusters']} × {pl.get('bases')}"
+                                           if pl["tool"] != "vertex_pca" else "") + \
+                        f", rank {pl.get('rank')}"
+            out.append(f"| {seq} | {t:g} | " + " | ".join(cells) + f" | {chosen} |")
+    return out
+
+
 RESULTS = ROOT / "docs" / "bench"
 
 _EIGEN_CHILD = r"""
@@ -214,8 +282,8 @@ def _load(name: str, default):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--sections", nargs="*", default=["eigen", "codec", "rd"],
-                    choices=["eigen", "codec", "rd", "none"],
+    ap.add_argument("--sections", nargs="*", default=["eigen", "codec", "tools", "rd"],
+                    choices=["eigen", "codec", "tools", "rd", "none"],
                     help="sections to run now; the page is rendered from the stored "
                          "results of every section (docs/bench/)")
     ap.add_argument("--only", nargs="*", help="sequence names to run (codec section)")
@@ -258,6 +326,22 @@ def main(argv=None) -> int:
         _store("codec.json", {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                               "machine": machine(), "version": __version__,
                               "rows": results})
+    if "tools" in run:
+        rows = []
+        for rel in RD_RUNS:
+            path = DATA / rel
+            if not path.exists():
+                continue
+            seq = Path(rel).stem
+            for t in TOOL_TARGETS:
+                for name, params in TOOL_VARIANTS:
+                    r = run_tool(path, {"target_kg": t, **params})
+                    r.update(sequence=seq, target=t, variant=name)
+                    print(f"tools {seq} {t} {name}: {r.get('bpvf', float('nan')):.3f} bpvf",
+                          file=sys.stderr)
+                    rows.append(r)
+        _store("tools.json", {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                              "machine": machine(), "version": __version__, "rows": rows})
     if "rd" in run:
         from spectramesh.bench.rd import run_rd
 
@@ -269,6 +353,7 @@ def main(argv=None) -> int:
 
     eigen = _load("eigen.json", {"rows": []})
     codec = _load("codec.json", {"rows": []})
+    tools = _load("tools.json", {"rows": []})
     text = [
         "# Benchmarks",
         "",
@@ -311,6 +396,20 @@ def main(argv=None) -> int:
             "Speed targets (issue 4), from these runs:",
             "",
             *speed_targets(eigen["rows"], [tuple(r) for r in codec["rows"]]),
+            "",
+        ]
+    if tools["rows"]:
+        text += [
+            "## Coding tools: what each saves",
+            "",
+            f"Run {tools['when']}, spectramesh {tools['version']}, on {tools['machine']}.",
+            "",
+            "Each cell: bpvf of the whole file (KG % reached) for a KG target, with rate "
+            "control restricted to one tool (`tool=`), free to choose (`auto`), or choosing "
+            "the spectral tool's settings but with format 1.0's fixed 11-bit key-frames "
+            "instead of the precision it picks. The last column is what `auto` chose.",
+            "",
+            *tools_table(tools["rows"]),
             "",
         ]
     if (RESULTS / "rd" / "rd.csv").exists():
