@@ -35,7 +35,7 @@ import numpy as np
 
 from ..cluster import keyframes as choose_keyframes
 from ..cluster import kmedoids
-from ..coding.coefficients import default_bands, default_steps
+from ..coding.coefficients import default_bands, default_steps, encode_cluster_coefficients
 from ..coding.keyframes import encode_keyframes
 from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
 from ..errors import InputError
@@ -48,7 +48,9 @@ from .encoder import (
     assemble_stream,
     rank_for_step,
     spectral_scale,
+    surface_area,
 )
+from .parallel import run_tasks
 from .params import (
     DEFAULT_TARGET_KG,
     TOOL_NAMES,
@@ -194,12 +196,20 @@ SPECTRAL_BASES = 600
 SUBSET_FRAMES = 24
 
 
+def _basis_task(K, F, k: int, mass: str):
+    """A worker's task: the canonical basis of one decoded key-frame."""
+    return _basis_of(K, F, k, mass)
+
+
 class SpectralCandidate(_Candidate):
-    """Trajectory PCA of the spectral coefficients of J clusters, with transfer."""
+    """J clusters with their key-frames and bases, coded by the trajectory PCA of their
+    spectral coefficients or (``tool=PREDICTIVE``) by format 1.0's predictive coder."""
 
     def __init__(self, prep: Prepared, p: EncodeParams, need_lr: bool, align: bool,
-                 clusters: int, bases: int, keyframe_bits: int, layout: Layout):
+                 clusters: int, bases: int, keyframe_bits: int, layout: Layout, *,
+                 workers: int | None = None):
         super().__init__(prep, p, need_lr)
+        self.tool = ClusterTool.SPECTRAL_PCA
         self.align, self.layout, self.bits = align, layout, int(keyframe_bits)
         self.motion_bytes, _, _, self.Y = prep.motion(p, align)
         Y, F = self.Y, prep.F
@@ -211,12 +221,15 @@ class SpectralCandidate(_Candidate):
         self.key_bytes, K_hat = encode_keyframes(keys, F, bits=self.bits)
         self.states = []
         flags = DecoderFlags(p.decoder)
+        # the bases, the costly part, on worker processes (one per core)
+        bases_ = run_tasks(_basis_task, [(K_hat[j], F, self.bases, p.mass) for j in range(J)],
+                           workers)
         for j in range(J):
             frames = np.asarray(self.clustering.members[j], dtype=np.int64)
             key = int(self.clustering.medoids[j]) if p.keyframe == "medoid" else -1
             coded = frames[frames != key]
             K = K_hat[j]
-            basis = _basis_of(K, F, self.bases, p.mass)
+            basis = bases_[j]
             C_key = basis.project(K)
             st = {"frames": frames, "key": key, "coded": coded, "K": K, "basis": basis,
                   "C_key": C_key, "bands": default_bands(basis.k),
@@ -230,7 +243,7 @@ class SpectralCandidate(_Candidate):
             if coded.size:
                 C = basis.project(Y[coded])
                 Z = np.ascontiguousarray((C - C_key).transpose(1, 2, 0))
-                st.update(Z=Z, svd=svd_layout(Z, layout),
+                st.update(Z=Z, C=C, svd=svd_layout(Z, layout),
                           shape=BlockShape(basis.k, coded.size, SpatialCoder.BANDS,
                                            bands=st["bands"]))
                 if flags & DecoderFlags.DEFORMATION_TRANSFER:
@@ -245,8 +258,22 @@ class SpectralCandidate(_Candidate):
         return tuple(st["shape"].max_rank(self.layout) if "shape" in st else 0
                      for st in self.states)
 
+    def predictive(self) -> SpectralCandidate:
+        """The same clusters, key-frames and bases coded by format 1.0's predictive coder
+        (shares every array with this candidate)."""
+        import copy
+
+        other = copy.copy(self)
+        other.tool = ClusterTool.PREDICTIVE
+        other.name = self.name.replace("spectral", "predictive").rsplit(" ", 1)[0]
+        plan = other.plan(1e-3)
+        empty = [other._info(st, plan.step, np.zeros(st["coded"].size, bool))
+                 for st in other.states]
+        other.overhead = len(other._stream(plan, empty, [b""] * len(other.states)))
+        return other
+
     def plan(self, step: float) -> Plan:
-        return Plan(ClusterTool.SPECTRAL_PCA, len(self.states), self.bases, float(step),
+        return Plan(self.tool, len(self.states), self.bases, float(step),
                     None, self.layout, self.bits, self.align)
 
     def _info(self, st, step: float, transfer) -> ClusterInfo:
@@ -256,7 +283,7 @@ class SpectralCandidate(_Candidate):
         if not (flags & DecoderFlags.FRAME_CHOICE and flags & DecoderFlags.DEFORMATION_TRANSFER):
             transfer = None
         return ClusterInfo(st["frames"], st["key"], min(self.bases, basis.k), basis.k,
-                           st["bands"], steps, transfer, ClusterTool.SPECTRAL_PCA)
+                           st["bands"], steps, transfer, self.tool)
 
     def _stream(self, plan: Plan, infos, payloads) -> bytes:
         return assemble_stream(self.prep, self.p, plan, self.motion_bytes, self.Y,
@@ -283,14 +310,21 @@ class SpectralCandidate(_Candidate):
                 continue
             q = step * st["scale"]
             steps = default_steps(q, st["bands"], tilt=self.p.step_tilt)
-            r = rank_for_step(st["svd"][0], q * factor, st["Z"].size) if ranks is None \
-                else int(ranks[j])
-            blk = encode_block(st["Z"], st["shape"], rank=r, step=q, weight_steps=steps,
-                               layout=self.layout, svd=st["svd"])
             n = st["coded"].size
             sub = np.arange(n) if full or n <= SUBSET_FRAMES else np.unique(
                 np.linspace(0, n - 1, SUBSET_FRAMES).round().astype(np.int64))
-            C_hat = st["C_key"] + blk.Z_hat[:, :, sub].transpose(2, 0, 1)
+            if self.tool == ClusterTool.PREDICTIVE:
+                data, C_all = encode_cluster_coefficients(st["C"], st["C_key"], steps,
+                                                          st["bands"])
+                r = 0
+                C_hat = C_all[sub]
+            else:
+                r = rank_for_step(st["svd"][0], q * factor, st["Z"].size) if ranks is None \
+                    else int(ranks[j])
+                blk = encode_block(st["Z"], st["shape"], rank=r, step=q, weight_steps=steps,
+                                   layout=self.layout, svd=st["svd"])
+                data = blk.data
+                C_hat = st["C_key"] + blk.Z_hat[:, :, sub].transpose(2, 0, 1)
             P = basis.reconstruct(C_hat)
             out = P
             Yc = self.Y[st["coded"][sub]]
@@ -309,17 +343,28 @@ class SpectralCandidate(_Candidate):
 
                 lr_parts.append((lr_per_frame(Yc, out, self.prep.F), n))
             infos.append(self._info(st, step, transfer))
-            payloads.append(blk.data)
+            payloads.append(data)
             ranks_out.append(r)
-            size += len(blk.data)
+            size += len(data)
         kg = 100.0 * np.sqrt(err2) / self.denom
         lr = None
         if self.need_lr:
             # LR averages over every frame (each part: per-frame values, frames it stands for)
             total = sum(float(np.mean(v)) * n for v, n in lr_parts)
             lr = total / self.prep.n_frames
-        plan = Plan(ClusterTool.SPECTRAL_PCA, len(self.states), self.bases, float(step),
-                    max(ranks_out) if ranks_out else None, self.layout, self.bits, self.align)
+        if self.tool == ClusterTool.PREDICTIVE:
+            # the stream's step is format 1.0's, relative to diagonal * sqrt(area)
+            st0 = self.states[0]
+            used = np.unique(self.prep.F)
+            diag0 = float(np.linalg.norm(np.ptp(st0["K"][used], axis=0))) or 1.0
+            rel = step * st0["scale"] / (diag0 * np.sqrt(max(surface_area(st0["K"],
+                                                                      self.prep.F), 1e-300)))
+            plan = Plan(self.tool, len(self.states), self.bases, float(rel), None, None,
+                        self.bits, self.align)
+        else:
+            plan = Plan(self.tool, len(self.states), self.bases, float(step),
+                        max(ranks_out) if ranks_out else None, self.layout, self.bits,
+                        self.align)
         ranks_t = tuple(ranks_out)
         if full:
             build = (lambda: (self._stream(plan, infos, payloads), plan, kg, lr))
@@ -551,15 +596,22 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
             guess = start if start is not None else _Candidate(prep, p, False).start_step(
                 kind, target)
             bits = _spectral_bits(guess, prep)
-        Js = [int(p.clusters)] if p.clusters is not None else [
-            1, min(nf, max(2, default_clusters(nf) // 2))]
-        for i, J in enumerate(dict.fromkeys(Js)):
+        Jd = default_clusters(nf)
+        Js = [int(p.clusters)] if p.clusters is not None else list(dict.fromkeys(
+            [1, min(nf, max(2, Jd // 2)), min(nf, max(2, Jd))]))
+        for i, J in enumerate(Js):
             try:
                 cand = SpectralCandidate(prep, p, need_lr, p.align is not False, J, K, bits,
-                                         lay)
+                                         lay, workers=workers)
             except InputError:
                 continue
             pt = run(cand, start)
+            if J > 1 or p.clusters is not None:
+                # with several clusters, format 1.0's predictive coder on the same bases
+                # (it wins at the finest qualities of long, high-rank captures)
+                pp = run(cand.predictive(), pt.step if pt is not None else start)
+                if pt is None or (pp is not None and _better(kind, pp, pt, fv)):
+                    pt = pp
             if i + 1 < len(Js) and pt is not None:
                 # does a finer step still pay? if the error hardly falls, the transfer's
                 # floor is near: more clusters may pay, else they cannot
