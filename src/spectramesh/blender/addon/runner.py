@@ -1,0 +1,264 @@
+"""Run the ``spectramesh`` command from Blender: find it, follow its progress, turn its
+failures into one message.
+
+Blender's Python does not have spectramesh, so the add-on runs the command and exchanges
+plain files with it. Nothing here imports ``bpy``: the tests run this module with any
+Python. Blender 3.4 may run Python 3.10: keep to what 3.10 has.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import threading
+import time
+from collections import deque
+
+COMMAND = "spectramesh"
+
+#: A tqdm bar as the command draws it on stderr: ``encode:  50%|#####  | 1/2 [00:01<...]``.
+_BAR = re.compile(r"^(?:(?P<desc>[^|]*?):\s*)?(?P<pct>\d{1,3})%\|[^|]*\|\s*"
+                  r"(?P<n>\d+)/(?P<total>\d+)(?:\s|$)")
+#: An option line of argparse's help: ``  -o OUTPUT, --output OUTPUT   the file to write``.
+_OPTION = re.compile(r"^ {1,8}(?P<flags>-\S.*?)(?: {2,}(?P<help>\S.*))?$")
+_FLAG = re.compile(r"(?<![\w-])(--?[A-Za-z0-9][\w-]*)")
+
+
+class CommandError(Exception):
+    """A failure to show in Blender's report area: one message, no traceback."""
+
+
+def find_command(setting: str = "") -> str:
+    """Return the path of the spectramesh executable.
+
+    Parameters
+    ----------
+    setting : str
+        The add-on preference: the executable, or a folder holding it (a virtual
+        environment's ``bin``); empty means the first ``spectramesh`` on ``PATH``.
+
+    Raises
+    ------
+    CommandError
+        When the command is not there, saying where it was looked for.
+    """
+    if setting:
+        path = os.path.abspath(os.path.expanduser(setting))
+        if os.path.isdir(path):
+            found = shutil.which(COMMAND, path=path)
+            if found:
+                return found
+            raise CommandError(f"no {COMMAND} command in {path} (the folder set in the "
+                               "add-on preferences)")
+        if os.path.isfile(path) and os.access(path, os.X_OK):
+            return path
+        raise CommandError(f"{path} (the spectramesh command set in the add-on preferences) "
+                           "does not exist or is not executable")
+    found = shutil.which(COMMAND)
+    if found is None:
+        raise CommandError(f"the {COMMAND} command is not on PATH: install spectramesh "
+                           "(pip install spectramesh) or set the command's path in "
+                           "Preferences > Add-ons > spectramesh")
+    return found
+
+
+def parse_bar(text: str) -> tuple[str, int, int] | None:
+    """Return ``(description, done, total)`` of a progress-bar line, or None for another line."""
+    m = _BAR.match(text.strip())
+    if m is None:
+        return None
+    return (m["desc"] or "").strip(), int(m["n"]), int(m["total"])
+
+
+def error_message(lines: list[str], returncode: int) -> str:
+    """Return the one-line message for a failed run of the command.
+
+    Parameters
+    ----------
+    lines : list of str
+        The last lines the command wrote on stderr (progress bars removed).
+    returncode : int
+        Its exit status (negative: killed by that signal).
+    """
+    for line in reversed(lines):
+        if line.startswith(COMMAND + ": "):
+            msg = line[len(COMMAND) + 2:]
+            return msg[len("error: "):] if msg.startswith("error: ") else msg
+    last = next((line for line in reversed(lines) if line.strip()), "")
+    if returncode < 0:
+        what = f"{COMMAND} was stopped by signal {-returncode}"
+    else:
+        what = f"{COMMAND} failed (exit status {returncode})"
+    return f"{what}: {last}" if last else what
+
+
+def help_options(help_text: str) -> dict[str, str]:
+    """Return ``{option: help}`` for the options listed in argparse's ``--help`` output.
+
+    Each flag of an option (``-o``, ``--output``) is a key; the help text of wrapped
+    lines is joined.
+    """
+    out: dict[str, str] = {}
+    current: list[str] = []
+    for line in help_text.splitlines():
+        m = _OPTION.match(line)
+        if m:
+            current = _FLAG.findall(m["flags"])
+            for flag in current:
+                out[flag] = (m["help"] or "").strip()
+        elif current and line.startswith(" " * 10) and line.strip():
+            for flag in current:  # a continuation line of the same option's help
+                out[flag] = (out[flag] + " " + line.strip()).strip()
+        else:
+            current = []
+    return out
+
+
+def quality_targets(options: dict[str, str]) -> list[tuple[str, str]]:
+    """Return ``[(option, help)]`` of the ``--target-*`` rate-control options of ``encode``."""
+    return sorted((k, v) for k, v in options.items() if k.startswith("--target-"))
+
+
+def run_text(command: str, args: list[str], timeout: float = 60.0) -> str:
+    """Run the command to completion and return its standard output.
+
+    Raises
+    ------
+    CommandError
+        When it cannot start, fails or runs past ``timeout`` seconds.
+    """
+    try:
+        proc = subprocess.run([command, *args], stdin=subprocess.DEVNULL,
+                              capture_output=True, timeout=timeout, **_popen_options())
+    except OSError as exc:
+        raise CommandError(f"cannot run {command}: {exc.strerror or exc}") from None
+    except subprocess.TimeoutExpired:
+        raise CommandError(f"{command} {' '.join(args)} did not answer in {timeout:.0f} s"
+                           ) from None
+    if proc.returncode != 0:
+        err = proc.stderr.decode("utf-8", "replace").splitlines()
+        raise CommandError(error_message(err, proc.returncode))
+    return proc.stdout.decode("utf-8", "replace")
+
+
+def _popen_options() -> dict:
+    # No console window flashing up for every run on Windows.
+    if os.name == "nt":
+        return {"creationflags": getattr(subprocess, "CREATE_NO_WINDOW", 0)}
+    return {}
+
+
+class Run:
+    """The spectramesh command running in the background; :meth:`poll` it without blocking.
+
+    Two threads drain its stdout and stderr (so a full pipe never stalls it); stderr is
+    split at carriage returns and newlines, progress bars update :attr:`bar`, and the last
+    other lines are kept for the error message or the summary.
+
+    Parameters
+    ----------
+    command : str
+        The executable (see :func:`find_command`).
+    args : list of str
+        Its arguments, e.g. ``["decode", "walk.smsh", "-o", "walk.npz"]``.
+
+    Raises
+    ------
+    CommandError
+        When the command cannot be started.
+    """
+
+    def __init__(self, command: str, args: list[str]):
+        self.argv = [command, *args]
+        try:
+            self._proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL,
+                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                          **_popen_options())
+        except OSError as exc:
+            raise CommandError(f"cannot run {command}: {exc.strerror or exc}") from None
+        self._lock = threading.Lock()
+        self._lines: deque[str] = deque(maxlen=200)
+        self._stdout: list[bytes] = []
+        #: The latest progress bar: ``(description, done, total)``, or None before the first.
+        self.bar: tuple[str, int, int] | None = None
+        self.started = time.monotonic()
+        self._threads = [
+            threading.Thread(target=self._drain_stderr, daemon=True),
+            threading.Thread(target=self._drain_stdout, daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def _drain_stdout(self) -> None:
+        for chunk in iter(lambda: self._proc.stdout.read1(65536), b""):
+            self._stdout.append(chunk)
+
+    def _drain_stderr(self) -> None:
+        partial = ""
+        for chunk in iter(lambda: self._proc.stderr.read1(65536), b""):
+            pieces = re.split(r"[\r\n]", partial + chunk.decode("utf-8", "replace"))
+            partial = pieces.pop()
+            for piece in pieces:
+                self._take(piece)
+        self._take(partial)
+
+    def _take(self, piece: str) -> None:
+        bar = parse_bar(piece)
+        with self._lock:
+            if bar is not None:
+                self.bar = bar
+            elif piece.strip():
+                self._lines.append(piece.rstrip())
+
+    @property
+    def fraction(self) -> float:
+        """Return the finished fraction of the current progress bar (0 before the first)."""
+        bar = self.bar
+        return min(1.0, bar[1] / bar[2]) if bar and bar[2] > 0 else 0.0
+
+    def poll(self) -> bool:
+        """Return True while the command is still running."""
+        if self._proc.poll() is None:
+            return True
+        for t in self._threads:
+            t.join(timeout=5)
+        return False
+
+    def lines(self) -> list[str]:
+        """Return the last lines the command wrote on stderr (progress bars left out)."""
+        with self._lock:
+            return list(self._lines)
+
+    def finish(self) -> str:
+        """Wait for the command; return its last stderr line (its summary).
+
+        Raises
+        ------
+        CommandError
+            With the command's own error message when it failed.
+        """
+        self._proc.wait()
+        self.poll()
+        lines = self.lines()
+        if self._proc.returncode != 0:
+            raise CommandError(error_message(lines, self._proc.returncode))
+        return lines[-1] if lines else ""
+
+    @property
+    def stdout(self) -> str:
+        """Return what the command wrote on standard output."""
+        return b"".join(self._stdout).decode("utf-8", "replace")
+
+    def cancel(self) -> None:
+        """Stop the command if it still runs (it writes its output atomically: nothing
+        half-written is left)."""
+        if self._proc.poll() is None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+        self.poll()
