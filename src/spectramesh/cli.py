@@ -219,6 +219,20 @@ def _cmd_eval(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- blender-addon
+
+
+def _cmd_blender_addon(args) -> int:
+    from .blender import bl_info, write_addon_zip
+
+    names = write_addon_zip(args.output, force=args.force)
+    if not args.quiet:
+        need = ".".join(map(str, bl_info()["blender"]))
+        print(f"{args.output}: Blender add-on, {len(names)} files (Blender >= {need}); "
+              "install it with Edit > Preferences > Add-ons > Install...", file=sys.stderr)
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -252,6 +266,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="LR neighbourhood: 'ring1' (default) or an epsilon radius")
     _add_read_options(s)
     s.set_defaults(func=_cmd_eval)
+
+    s = sub.add_parser("blender-addon", help="write the Blender add-on that opens and saves "
+                       ".smsh (an installable .zip)")
+    s.add_argument("-o", "--output", required=True, help="the .zip to write")
+    s.add_argument("-f", "--force", action="store_true", help="overwrite the output")
+    s.set_defaults(func=_cmd_blender_addon)
 
     _add_codec_commands(sub)
     return p
