@@ -106,8 +106,7 @@ class _Job:
 
     def run_steps(self, context, steps):
         self._steps = steps
-        # Redo (Adjust Last Operation) re-runs execute where a modal handler cannot be added.
-        if bpy.app.background or context.window is None or self.is_repeat():
+        if bpy.app.background or context.window is None or self._is_redo(context):
             return self._run_blocking()
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.1, window=context.window)
@@ -115,6 +114,13 @@ class _Job:
         wm.progress_begin(0, 100)
         self._show(context, Step(0.0, "starting"))
         return {"RUNNING_MODAL"}
+
+    def _is_redo(self, context) -> bool:
+        """Return True when Adjust Last Operation re-runs this operator: Blender then
+        executes the registered operator itself, which a modal handler must not take
+        over. (``Operator.is_repeat()`` only says that the previous one had this type.)"""
+        me = self.as_pointer()
+        return any(op.as_pointer() == me for op in context.window_manager.operators)
 
     def _run_blocking(self):
         shown = -1
