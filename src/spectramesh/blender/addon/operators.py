@@ -541,18 +541,21 @@ class EXPORT_SCENE_OT_smsh(bpy.types.Operator, ExportHelper, _Job):
         box.prop(self, "axis_up")
         box.prop(self, "use_world_space")
         box = layout.box()
-        box.label(text="Encoding")
+        box.use_property_split = False  # the sidebar is narrow: labels inside the fields
+        box.label(text="Encoding (0: the command's default)")
         if len(_target_items(self, context)) > 1:
             box.prop(self, "target")
             row = box.row()
             row.enabled = self.target != "NONE"
             row.prop(self, "target_value")
-        box.prop(self, "clusters")
-        box.prop(self, "bases")
-        box.prop(self, "keyframe")
+        row = box.row(align=True)
+        row.prop(self, "clusters")
+        row.prop(self, "bases")
+        box.row().prop(self, "keyframe", expand=True)
         box.prop(self, "keyframe_bits")
         box.prop(self, "coef_step")
-        box.prop(self, "extra_args")
+        box.label(text="Extra Arguments:")
+        box.prop(self, "extra_args", text="")
 
     def encode_args(self, command: str) -> list[str]:
         """Return the ``spectramesh encode`` options these settings ask for."""
