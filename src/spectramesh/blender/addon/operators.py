@@ -61,6 +61,7 @@ def encode_options(command: str) -> dict[str, str]:
     except OSError:
         key = (command, 0.0)
     if key not in _HELP:
+        _HELP[key] = {}  # also when it fails: the dialog's redraws must not rerun it
         _HELP[key] = runner.help_options(runner.run_text(command, ["encode", "--help"]))
     return _HELP[key]
 
