@@ -228,6 +228,29 @@ def test_run_cancel_stops_the_command(tmp_path):
     t0 = time.monotonic()
     run.cancel()
     assert not run.poll() and time.monotonic() - t0 < 10
+    # A command that ignores Ctrl-C is terminated after the grace period.
+    stubborn = ("import signal, sys, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                "print('ready', flush=True); time.sleep(60)")
+    run = runner.Run(sys.executable, ["-c", stubborn])
+    while "ready" not in run.stdout:
+        time.sleep(0.01)
+    t0 = time.monotonic()
+    run.cancel(grace=0.5)
+    assert not run.poll() and time.monotonic() - t0 < 5
+
+
+def test_cancelled_encode_leaves_nothing(tmp_path, command):
+    """Cancelling spectramesh mid-encode (Ctrl-C) removes its temporary output file."""
+    V, F = synthetic.bumpy_sphere(4)
+    io.write(tmp_path / "big.npz", synthetic.bend_animation(V, F, frames=30))
+    out = tmp_path / "big.smsh"
+    run = runner.Run(command, ["encode", str(tmp_path / "big.npz"), "-o", str(out)])
+    deadline = time.monotonic() + 60
+    while not any(p.name.startswith(".big.") for p in tmp_path.iterdir()):
+        assert run.poll() and time.monotonic() < deadline, "no temporary output appeared"
+        time.sleep(0.01)
+    run.cancel()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.npz"]
 
 
 @pytest.mark.parametrize("line, bar", [

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import subprocess
 import threading
 import time
@@ -251,13 +252,23 @@ class Run:
         """Return what the command wrote on standard output."""
         return b"".join(self._stdout).decode("utf-8", "replace")
 
-    def cancel(self) -> None:
-        """Stop the command if it still runs (it writes its output atomically: nothing
-        half-written is left)."""
+    def cancel(self, grace: float = 5.0) -> None:
+        """Stop the command if it still runs.
+
+        It gets Ctrl-C (SIGINT) first: spectramesh then stops its workers and removes the
+        temporary file of its output, so nothing is left behind. Only if it has not ended
+        within ``grace`` seconds (or on Windows) is it terminated, then killed.
+        """
+        if self._proc.poll() is None and os.name == "posix":
+            self._proc.send_signal(signal.SIGINT)
+            try:
+                self._proc.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                pass
         if self._proc.poll() is None:
             self._proc.terminate()
             try:
-                self._proc.wait(timeout=5)
+                self._proc.wait(timeout=grace)
             except subprocess.TimeoutExpired:
                 self._proc.kill()
                 self._proc.wait()
