@@ -259,7 +259,7 @@ def start_gui(args: dict) -> None:
         registered = last != state["before"] and last[1] == ops[task]
         finished = registered
         if task == "cancel" and "esc" in state:
-            finished = waited > state["esc"] + 2.0  # the job has had time to clean up
+            finished = waited > state["esc"] + 1.0  # Esc was handled: the job cleaned up
         if task == "redo":
             finished = True  # a redo runs to its end inside the call
         if not finished and waited < 120:

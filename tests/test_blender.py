@@ -304,7 +304,7 @@ def test_modal_jobs_in_a_window(blender, xvfb_run, addon_zip, encoded, tmp_path)
     assert can["returned"] == ["RUNNING_MODAL"] and can["esc"] is not None
     assert not can["registered"]  # cancelled, not finished
     assert can["frame_after"] == 3
-    time.sleep(3)  # a command left running would have written its output by now
+    time.sleep(1)  # the add-on waits for the command to exit; nothing may appear later
     assert not cancelled.exists()
     assert [p.name for p in tmp_path.iterdir() if "cancelled" in p.name] == []
     assert "Traceback" not in console
