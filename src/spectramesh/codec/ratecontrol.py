@@ -492,9 +492,9 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
             vertex_best_step = pt.step
         if pt is not None and _better(kind, pt, best, fv):
             best = pt
-        if bar:
+        if bar is not None:  # not `if bar`: a tqdm without a total refuses bool()
             bar.update()
-    if bar:
+    if bar is not None:
         bar.close()
     missed = best is None
     if missed:
