@@ -426,3 +426,13 @@ def test_progress_bars_on_a_terminal_only(tmp_path, walk, capsys):
     err = capsys.readouterr().err
     assert "\r" not in err and "cluster/s" not in err
     assert len(err.strip().splitlines()) == 1
+    # --progress (before or after the command): the bars all the same; -q still wins.
+    for argv in (["--progress", "decode", stream], ["decode", stream, "--progress"]):
+        assert main([*argv, "-o", str(tmp_path / "g.npz"), "-f"]) == 0
+        err = capsys.readouterr().err
+        assert "walk.smsh: decode" in err and "cluster/s" in err and "\r" in err
+    assert main(["decode", stream, "-o", str(tmp_path / "h.npz"), "--progress", "-q"]) == 0
+    assert capsys.readouterr().err == ""
+    # Rate control (the default encode) with its bar over the candidates it tries.
+    assert main(["encode", str(walk), "-o", str(tmp_path / "rc.smsh"), "--progress"]) == 0
+    assert "rate control" in capsys.readouterr().err

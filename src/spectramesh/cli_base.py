@@ -35,7 +35,7 @@ from .errors import InputError, OutputExistsError, SpectrameshError, UsageError
 STDIO = "-"
 
 #: Values of the global options when they are not given.
-GLOBAL_DEFAULTS = {"quiet": False, "verbose": False, "debug": False}
+GLOBAL_DEFAULTS = {"quiet": False, "verbose": False, "debug": False, "progress": False}
 
 #: Animation formats that can travel through a pipe (``-`` with ``--format``): one
 #: self-contained file each (point caches need a companion mesh, OBJ sequences a folder).
@@ -65,6 +65,9 @@ def add_global_options(parser: argparse.ArgumentParser) -> None:
                    "(encode, decode)")
     g.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show the traceback of an error")
+    g.add_argument("--progress", action="store_true", default=argparse.SUPPRESS,
+                   help="draw the progress bars even when stderr is not a terminal (for "
+                   "programs that read them, e.g. the Blender add-on)")
 
 
 class Parser(argparse.ArgumentParser):
@@ -128,9 +131,12 @@ def say(args, line: str) -> None:
 
 
 def progress_enabled(args) -> bool:
-    """Whether to draw progress bars: not with ``-q``, and only when stderr is a terminal."""
+    """Whether to draw progress bars: not with ``-q``, and only when stderr is a terminal
+    or ``--progress`` asks for them (as zstd's ``--progress``)."""
     if getattr(args, "quiet", False):
         return False
+    if getattr(args, "progress", False):
+        return True
     try:
         return sys.stderr.isatty()
     except (AttributeError, ValueError):  # replaced or closed stderr
