@@ -6,6 +6,7 @@ Blender has no numpy).
 
 Actions: ``import`` (import a stream, dump evaluated positions at some frames),
 ``export`` (build an armature-deformed cylinder, export it, dump its evaluated positions),
+``exports`` (export it with several option sets, report the targets offered and errors),
 ``topology`` (export a mesh whose Build modifier changes its topology), ``error``
 (import a file the command rejects). In a window (under Xvfb), ``gui`` runs the
 operators from a timer, where they go modal as from the File menu: an import, an export,
@@ -177,6 +178,21 @@ def describe_export(obj, args: dict) -> dict:
     }
 
 
+def do_exports(args: dict) -> dict:
+    """Export the rigged cylinder once per entry of ``args["exports"]``; report the quality
+    targets the export dialog offers and each export's error (None when it worked)."""
+    obj = prepare_export(args)
+    operators = sys.modules[ADDON + ".operators"]
+    targets = [item[0] for item in operators._target_items(None, bpy.context)]
+    errors = []
+    for spec in args["exports"]:
+        select_only(obj)
+        outcome = _expect_failure(lambda s=spec: bpy.ops.export_scene.smsh(
+            filepath=s["stream"], **s.get("options", {})))
+        errors.append(outcome["error"])
+    return {"targets": targets, "errors": errors, **describe_export(obj, args)}
+
+
 def _loop_triangles(obj):
     obj.data.calc_loop_triangles()
     return obj.data.loop_triangles
@@ -307,8 +323,8 @@ def main() -> None:
         if action == "gui":
             start_gui(args)
             return
-        result = {"import": do_import, "export": do_export, "topology": do_topology,
-                  "error": do_error}[action](args)
+        result = {"import": do_import, "export": do_export, "exports": do_exports,
+                  "topology": do_topology, "error": do_error}[action](args)
     except Exception:
         traceback.print_exc()
         leave(1)

@@ -208,35 +208,48 @@ def test_export_armature_cylinder(blender, addon_zip, tmp_path):
     assert "Traceback" not in console
 
 
-def test_export_passes_quality_target_and_extra_arguments(blender, addon_zip, tmp_path):
-    """A command whose `encode --help` lists --target-kg (as rate control will) gets the
-    target from the export options; extra arguments go through as typed."""
-    log = tmp_path / "argv.json"
+def test_export_quality_target_and_options_the_command_lists(blender, addon_zip, tmp_path):
+    """The Quality Target menu offers the --target-* options that `encode --help` lists;
+    a target reaches the encoder, which meets it; a setting whose option the command
+    lacks is refused with a message. The command here is the real one behind a wrapper
+    that records its arguments and hides --target-bpvf and --rank from its help, as an
+    older spectramesh would."""
+    log = tmp_path / "argv.jsonl"
     fake = tmp_path / "spectramesh"
     fake.write_text(f"""#!{sys.executable}
 import json, subprocess, sys
 real, args = {COMMAND!r}, sys.argv[1:]
-if args[:2] == ["encode", "--help"]:
+with open({str(log)!r}, "a") as fh:
+    fh.write(json.dumps(args) + "\\n")
+if "--help" in args:
     out = subprocess.run([real, *args], capture_output=True, text=True).stdout
-    print(out + "  --target-kg KG        stop at this Karni-Gotsman error (%)")
+    print("\\n".join(line for line in out.splitlines()
+                    if "--target-bpvf" not in line and "--rank" not in line))
     sys.exit(0)
-if args[:1] == ["encode"]:
-    json.dump(args, open({str(log)!r}, "w"))
-    i = args.index("--target-kg")
-    del args[i:i + 2]
 sys.exit(subprocess.call([real, *args]))
 """)
     fake.chmod(0o755)
-    stream = tmp_path / "cyl.smsh"
-    run_blender(blender, "export", tmp_path, addon_zip, stream=stream, command=str(fake),
-                options={"target": "kg", "target_value": 0.25, "clusters": 2,
-                         "extra_args": "--step-tilt 0.1 --keyframe-bits 12"})
-    argv = json.loads(log.read_text())
-    text = " ".join(argv)
-    assert "--target-kg 0.25" in text and "--clusters 2" in text
-    assert text.endswith("--step-tilt 0.1 --keyframe-bits 12")
-    assert "--bases" not in argv  # 0: the command's default
-    assert json.loads(cli("info", stream, "--json").stdout)["frames"] == 10
+    ok, refused = tmp_path / "kg.smsh", tmp_path / "rank.smsh"
+    r, console = run_blender(blender, "exports", tmp_path, addon_zip, command=str(fake),
+                             exports=[
+                                 {"stream": str(ok), "options": {
+                                     "target": "kg", "target_value": 1.0,
+                                     "extra_args": "--keyframe-bits 12"}},
+                                 {"stream": str(refused), "options": {"rank": 2}}])
+    assert r["targets"] == ["NONE", "kg", "lr"]
+    assert r["errors"][0] is None
+    assert "encode has no --rank" in r["errors"][1] and not refused.exists()
+    (encode,) = [a for a in map(json.loads, log.read_text().splitlines())
+                 if "encode" in a and "--help" not in a]
+    text = " ".join(encode)
+    assert encode[0] == "--progress" and "--target-kg 1.0" in text
+    assert text.endswith("--keyframe-bits 12") and "--clusters" not in text
+    # The encoder met the target on what Blender evaluated.
+    W = np.array(r["world"]).reshape(10, -1, 3)
+    truth = np.stack([W[..., 0], W[..., 2], -W[..., 1]], axis=-1)
+    cli("decode", ok, "-o", tmp_path / "kg.npz")
+    assert metrics.kg_error(truth, io.read(tmp_path / "kg.npz").vertices) <= 1.0 * 1.01
+    assert "Traceback" not in console
 
 
 def test_topology_change_is_a_clear_message(blender, addon_zip, tmp_path):

@@ -194,19 +194,25 @@ def test_find_command(tmp_path, monkeypatch, command):
 def test_run_follows_progress_and_returns_summary(tmp_path, anim, command):
     src, out = tmp_path / "a.npz", tmp_path / "a.smsh"
     io.write(src, anim)
-    run = runner.Run(command, ["encode", str(src), "-o", str(out), "--clusters", "2",
-                               "--bases", "12"])
-    seen = set()
+    run = runner.Run(command, ["--progress", "encode", str(src), "-o", str(out),
+                               "--clusters", "2", "--bases", "12"])
+    steps = {"read": (0.0, 0.1), "encode": (0.1, 0.9), "write": (0.9, 1.0)}
+    seen, fractions = set(), []
     while run.poll():
-        if run.bar:
-            seen.add(run.bar)
-        time.sleep(0.01)
+        if run.status is not None:
+            seen.add(run.status)
+        fractions.append(run.fraction(steps))
+        time.sleep(0.005)
+    fractions.append(run.fraction(steps))
     summary = run.finish()
-    assert summary.startswith(f"{out}: ") and "2 clusters" in summary
+    assert summary.startswith(f"{src} -> {out}: ") and "2 clusters" in summary
     assert out.exists()
-    assert run.bar is not None and run.bar[0] == "encode" and run.bar[2] == 2
-    assert all(0 <= n <= total == 2 for _, n, total in seen)
-    assert not any("%|" in line for line in run.lines())  # bars are not kept as lines
+    assert {s.step for s in seen} <= {"read", "encode", "write"}
+    bar = run.bars["encode"]  # the bar over the 2 clusters (tqdm may skip the last draw)
+    assert bar.total == 2 and bar.done in (1, 2)
+    assert fractions == sorted(fractions)  # never goes back
+    assert fractions[-1] == 0.9  # at the last step, write, which has no bar
+    assert not any("%|" in line or "\x1b" in line for line in run.lines())
 
 
 def test_run_failure_is_the_commands_message(tmp_path, command):
@@ -253,15 +259,31 @@ def test_cancelled_encode_leaves_nothing(tmp_path, command):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.npz"]
 
 
-@pytest.mark.parametrize("line, bar", [
-    ("encode:  50%|█████     | 1/2 [00:00<00:00,  3.48cluster/s]", ("encode", 1, 2)),
-    ("decode: 100%|##########| 12/12 [00:01<00:00]", ("decode", 12, 12)),
-    ("  0%|          | 0/7 [00:00<?, ?it/s]", ("", 0, 7)),
+@pytest.mark.parametrize("line, status", [
+    ("walk.npz: encode:  50%|█████     | 1/2 [00:00<00:00,  3.48cluster/s]",
+     ("encode", 1, 2, "")),
+    ("encode:  50%|█████     | 1/2 [00:00<00:00,  3.48cluster/s]", ("encode", 1, 2, "")),
+    ("decode: 100%|##########| 12/12 [00:01<00:00]", ("decode", 12, 12, "")),
+    ("  0%|          | 0/7 [00:00<?, ?it/s]", ("", 0, 7, "")),
+    ("rate control: 3candidate [00:01,  2.61candidate/s]\x1b[A",
+     ("rate control", 3, None, "candidate")),
+    ("walk.npz: read [00:00]", ("read", None, None, "")),
+    ("my clip: v2.npz: write [01:02:03]", ("write", None, None, "")),
     ("a.smsh: 2428 bytes, 9.992 bpvf, 2 clusters x 40 bases", None),
+    ("a.npz -> a.smsh: 1586 bytes, 6.527 bpvf, target kg 0.5 %: reached 0.478 %", None),
     ("spectramesh: error: x: 50%|bad", None),
 ])
-def test_parse_bar(line, bar):
-    assert runner.parse_bar(line) == bar
+def test_parse_status(line, status):
+    assert runner.parse_status(line) == (runner.Status(*status) if status else None)
+
+
+def test_status_words_and_fraction():
+    assert runner.Status("encode", 1, 2).describe() == "encode 1/2"
+    assert runner.Status("rate control", 1, None, "candidate").describe() \
+        == "rate control 1 candidate"
+    assert runner.Status("rate control", 4, None, "candidate").describe() \
+        == "rate control 4 candidates"
+    assert runner.Status("read").describe() == "read"
 
 
 def test_error_message():

@@ -83,12 +83,27 @@ def _target_items(self, context):
     return _TARGET_ITEMS
 
 
-def _follow(run: runner.Run, lo: float, hi: float, text: str):
+# The share of each step of the command's work (the status line's step names).
+DECODE_STEPS = {"read": (0.0, 0.05), "decode": (0.05, 0.9), "write": (0.9, 1.0)}
+ENCODE_STEPS = {"read": (0.0, 0.05), "encode": (0.05, 0.95), "write": (0.95, 1.0)}
+
+
+def progress_flag(command: str) -> list[str]:
+    """Return ``["--progress"]`` when the command can draw its status line into a pipe
+    (spectramesh draws it only on a terminal otherwise), else ``[]``."""
+    try:
+        return ["--progress"] if "--progress" in encode_options(command) else []
+    except CommandError:
+        return []  # the command's own run will say what is wrong
+
+
+def _follow(run: runner.Run, lo: float, hi: float, text: str, steps: dict):
     """Yield Steps while ``run`` is running, its progress mapped onto ``lo..hi``."""
     while run.poll():
-        bar = run.bar
-        detail = f" {bar[1]}/{bar[2]}" if bar else ""
-        yield Step(lo + (hi - lo) * run.fraction, text + detail, wait=True)
+        detail = run.status.describe() if run.status is not None else "starting"
+        seconds = time.monotonic() - run.started
+        yield Step(lo + (hi - lo) * run.fraction(steps),
+                   f"{text}: {detail} ({seconds:.0f} s)", wait=True)
 
 
 # --------------------------------------------------------------------------- job runner
@@ -208,8 +223,9 @@ def import_steps(filepath: str, command: str, *, forward: str, up: str, frame_st
     run = None
     try:
         decoded = os.path.join(tmp, "decoded.npz")
-        run = runner.Run(command, ["decode", filepath, "-o", decoded, "--force"])
-        yield from _follow(run, 0.0, 0.8, "decoding")
+        run = runner.Run(command, [*progress_flag(command), "decode", filepath, "-o", decoded,
+                                   "--force"])
+        yield from _follow(run, 0.0, 0.8, "decoding", DECODE_STEPS)
         run.finish()
         yield Step(0.8, "reading the decoded animation")
         data = files.read_npz(decoded, ("vertices", "faces", "fps", "name"))
@@ -416,8 +432,9 @@ def export_steps(obj, filepath: str, command: str, args: list[str], conv, world:
             "fps": files.Array(array("d", [fps]), ()),
             "name": files.Array(obj.name, ()),
         })
-        run = runner.Run(command, ["encode", exchange, "-o", filepath, "--force", *args])
-        yield from _follow(run, 0.3, 1.0, "encoding")
+        run = runner.Run(command, [*progress_flag(command), "encode", exchange, "-o", filepath,
+                                   "--force", *args])
+        yield from _follow(run, 0.3, 1.0, "encoding", ENCODE_STEPS)
         summary = run.finish()
         return f"Exported {obj.name}: {summary}" if summary else f"Exported {obj.name}"
     finally:
@@ -460,6 +477,21 @@ def _topology_message(obj, reference, frame: int, topology) -> str:
             f"one connectivity for all frames{hint}")
 
 
+# The export settings and the encode options they set.
+_OPTIONS = {"tool": "--tool", "rank": "--rank", "pca_step": "--pca-step",
+            "clusters": "--clusters", "bases": "--bases", "keyframe": "--keyframe",
+            "keyframe_bits": "--keyframe-bits", "coef_step": "--coef-step"}
+
+
+def _listed_options(context) -> dict[str, str] | None:
+    """Return the options of the command's ``encode --help``, or None when unknown (then
+    every setting is shown, and the command's run says what it rejects)."""
+    try:
+        return encode_options(find_command(context)) or None
+    except CommandError:
+        return None
+
+
 def export_object(context):
     """Return the mesh object to export: the active one when selected, else the one
     selected mesh object; raise CommandError otherwise."""
@@ -497,6 +529,22 @@ class EXPORT_SCENE_OT_smsh(bpy.types.Operator, ExportHelper, _Job):
         name="Target Value", default=0.0, min=0.0, precision=4,
         description="The value of the quality target (units as spectramesh encode --help "
         "says)")
+    tool: EnumProperty(
+        name="Tool", default="DEFAULT",
+        items=[("DEFAULT", "Default", "The command's choice"),
+               ("auto", "Auto", "Try the coding tools, keep the best"),
+               ("predictive", "Predictive", "Predictive spectral coefficients (format 1.0)"),
+               ("spectral", "Spectral PCA", "Trajectory PCA of the spectral coefficients, "
+                "with deformation transfer"),
+               ("vertex", "Vertex PCA", "Trajectory PCA of the vertex positions")],
+        description="Coding tool, --tool")
+    rank: IntProperty(
+        name="Rank", default=0, min=0,
+        description="Temporal components of the trajectory tools, --rank (0: chosen)")
+    pca_step: FloatProperty(
+        name="PCA Step", default=0.0, min=0.0, precision=5, step=0.01,
+        description="Step of the trajectory tools relative to the bounding-box diagonal, "
+        "--pca-step (0: the command's default)")
     clusters: IntProperty(
         name="Clusters", default=0, min=0,
         description="Pose clusters, --clusters (0: automatic, about one per 30 frames)")
@@ -541,39 +589,50 @@ class EXPORT_SCENE_OT_smsh(bpy.types.Operator, ExportHelper, _Job):
         box.prop(self, "axis_forward")
         box.prop(self, "axis_up")
         box.prop(self, "use_world_space")
+        listed = _listed_options(context)
         box = layout.box()
         box.use_property_split = False  # the sidebar is narrow: labels inside the fields
-        box.label(text="Encoding (0: the command's default)")
         if len(_target_items(self, context)) > 1:
-            box.prop(self, "target")
+            box.label(text="Rate Control")
+            box.prop(self, "target", text="")
             row = box.row()
             row.enabled = self.target != "NONE"
             row.prop(self, "target_value")
-        row = box.row(align=True)
-        row.prop(self, "clusters")
-        row.prop(self, "bases")
-        box.row().prop(self, "keyframe", expand=True)
-        box.prop(self, "keyframe_bits")
-        box.prop(self, "coef_step")
+            box = layout.box()
+            box.use_property_split = False
+        box.label(text="Codec Parameters (0: default)")
+        for names in (("tool",), ("rank", "pca_step"), ("clusters", "bases"), ("keyframe",),
+                      ("keyframe_bits",), ("coef_step",)):
+            shown = [n for n in names if listed is None or _OPTIONS[n] in listed]
+            if shown:
+                row = box.row(align=True)
+                for n in shown:
+                    row.prop(self, n, expand=n == "keyframe")
         box.label(text="Extra Arguments:")
         box.prop(self, "extra_args", text="")
 
     def encode_args(self, command: str) -> list[str]:
-        """Return the ``spectramesh encode`` options these settings ask for."""
-        args = []
+        """Return the ``spectramesh encode`` options these settings ask for (a setting at
+        its default adds nothing: the command's default applies)."""
+        wanted = []
         if self.target != "NONE":
-            option = "--target-" + self.target
-            if option not in encode_options(command):
-                raise CommandError(f"this spectramesh does not accept {option}")
-            args += [option, repr(self.target_value)]
-        for option, value in (("--clusters", self.clusters), ("--bases", self.bases),
-                              ("--keyframe-bits", self.keyframe_bits)):
-            if value:
-                args += [option, str(value)]
-        if self.keyframe != "medoid":
-            args += ["--keyframe", self.keyframe]
-        if self.coef_step:
-            args += ["--coef-step", repr(self.coef_step)]
+            if not self.target_value > 0:
+                raise CommandError(f"the {self.target.upper()} target needs a Target Value "
+                                   "above 0")
+            wanted.append(("--target-" + self.target, repr(self.target_value)))
+        for name in ("tool", "rank", "pca_step", "clusters", "bases", "keyframe",
+                     "keyframe_bits", "coef_step"):
+            value = getattr(self, name)
+            if value and value not in ("DEFAULT", "medoid"):
+                wanted.append((_OPTIONS[name], repr(value) if isinstance(value, float)
+                               else str(value)))
+        listed = encode_options(command)
+        args = []
+        for option, value in wanted:
+            if option not in listed:
+                raise CommandError(f"this spectramesh encode has no {option}: update "
+                                   "spectramesh, or leave that setting at its default")
+            args += [option, value]
         try:
             args += shlex.split(self.extra_args)
         except ValueError as exc:

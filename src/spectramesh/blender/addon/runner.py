@@ -16,12 +16,20 @@ import subprocess
 import threading
 import time
 from collections import deque
+from typing import NamedTuple
 
 COMMAND = "spectramesh"
 
-#: A tqdm bar as the command draws it on stderr: ``encode:  50%|#####  | 1/2 [00:01<...]``.
+#: The command's status line on stderr (``--progress``, or an older spectramesh that drew
+#: bars on any stderr): a bar ``walk.npz: encode:  50%|#####  | 1/2 [00:01<...]``, a
+#: counter ``rate control: 3candidate [00:02, 1.2candidate/s]`` or a step ``walk.npz:
+#: read [00:00]``. Nested bars move the cursor with ANSI escapes.
+_ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 _BAR = re.compile(r"^(?:(?P<desc>[^|]*?):\s*)?(?P<pct>\d{1,3})%\|[^|]*\|\s*"
                   r"(?P<n>\d+)/(?P<total>\d+)(?:\s|$)")
+_COUNTER = re.compile(r"^(?P<desc>[^|\[]*?):\s*(?P<n>\d+)(?P<unit>[A-Za-z]\w*)\s*"
+                      r"\[\d+(?::\d\d)+[,\]]")
+_STEP = re.compile(r"^(?P<desc>[^|\[]+?)\s*\[\d+(?::\d\d)+\]$")
 #: An option line of argparse's help: ``  -o OUTPUT, --output OUTPUT   the file to write``.
 _OPTION = re.compile(r"^ {1,8}(?P<flags>-\S.*?)(?: {2,}(?P<help>\S.*))?$")
 _FLAG = re.compile(r"(?<![\w-])(--?[A-Za-z0-9][\w-]*)")
@@ -65,12 +73,42 @@ def find_command(setting: str = "") -> str:
     return found
 
 
-def parse_bar(text: str) -> tuple[str, int, int] | None:
-    """Return ``(description, done, total)`` of a progress-bar line, or None for another line."""
-    m = _BAR.match(text.strip())
-    if m is None:
-        return None
-    return (m["desc"] or "").strip(), int(m["n"]), int(m["total"])
+class Status(NamedTuple):
+    """One state of the command's status line."""
+
+    step: str  # "read", "encode", "rate control", ... (the input's name left out)
+    done: int | None = None  # items finished, for a bar or a counter
+    total: int | None = None  # for a bar
+    unit: str = ""  # for a counter: what it counts
+
+    def describe(self) -> str:
+        """Return the status as words: ``encode 1/2``, ``rate control 3 candidates``."""
+        if self.total is not None:
+            return f"{self.step} {self.done}/{self.total}"
+        if self.done is not None:
+            plural = "" if self.done == 1 or self.unit.endswith("s") else "s"
+            return f"{self.step} {self.done} {self.unit}{plural}"
+        return self.step
+
+
+def parse_status(text: str) -> Status | None:
+    """Return the :class:`Status` a piece of stderr shows, or None for any other line."""
+    text = _ANSI.sub("", text).strip()
+    m = _BAR.match(text)
+    if m:
+        return Status(_step_name(m["desc"] or ""), int(m["n"]), int(m["total"]))
+    m = _COUNTER.match(text)
+    if m:
+        return Status(_step_name(m["desc"]), int(m["n"]), None, m["unit"])
+    m = _STEP.match(text)
+    if m:
+        return Status(_step_name(m["desc"]))
+    return None
+
+
+def _step_name(desc: str) -> str:
+    # "walk.npz: encode" -> "encode": the status line names the input first.
+    return desc.rsplit(": ", 1)[-1].strip()
 
 
 def error_message(lines: list[str], returncode: int) -> str:
@@ -182,9 +220,12 @@ class Run:
         self._lock = threading.Lock()
         self._lines: deque[str] = deque(maxlen=200)
         self._stdout: list[bytes] = []
-        #: The latest progress bar: ``(description, done, total)``, or None before the first.
-        self.bar: tuple[str, int, int] | None = None
+        #: The latest :class:`Status` of the command's status line (None before the first).
+        self.status: Status | None = None
+        #: The latest bar of each step: ``{step: Status}``.
+        self.bars: dict[str, Status] = {}
         self.started = time.monotonic()
+        self._reached = 0.0
         self._threads = [
             threading.Thread(target=self._drain_stderr, daemon=True),
             threading.Thread(target=self._drain_stdout, daemon=True),
@@ -206,18 +247,33 @@ class Run:
         self._take(partial)
 
     def _take(self, piece: str) -> None:
-        bar = parse_bar(piece)
+        status = parse_status(piece)
         with self._lock:
-            if bar is not None:
-                self.bar = bar
-            elif piece.strip():
-                self._lines.append(piece.rstrip())
+            if status is not None:
+                self.status = status
+                if status.total:
+                    self.bars[status.step] = status
+            elif _ANSI.sub("", piece).strip():
+                self._lines.append(_ANSI.sub("", piece).rstrip())
 
-    @property
-    def fraction(self) -> float:
-        """Return the finished fraction of the current progress bar (0 before the first)."""
-        bar = self.bar
-        return min(1.0, bar[1] / bar[2]) if bar and bar[2] > 0 else 0.0
+    def fraction(self, steps: dict[str, tuple[float, float]]) -> float:
+        """Return how far the command is, 0..1, from the share of the work of each step.
+
+        Parameters
+        ----------
+        steps : dict
+            ``{step: (start, end)}``, e.g. ``{"read": (0, .1), "encode": (.1, .9),
+            "write": (.9, 1)}``; within a step its bar (clusters) interpolates. Steps
+            not listed keep the fraction reached before them, and it never goes back.
+        """
+        status, reached = self.status, self._reached
+        if status is not None and status.step in steps:
+            lo, hi = steps[status.step]
+            bar = self.bars.get(status.step)
+            within = min(1.0, bar.done / bar.total) if bar is not None else 0.0
+            reached = max(reached, lo + (hi - lo) * within)
+        self._reached = reached
+        return reached
 
     def poll(self) -> bool:
         """Return True while the command is still running."""
