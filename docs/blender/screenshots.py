@@ -28,7 +28,7 @@ except ImportError:  # run by spectramesh's Python: crop the shots (PIL comes wi
 
 # What docs/blender.md shows of each shot: (left, top, right, bottom) in pixels, or None.
 CROPS = {"import-options.png": None, "imported.png": None,
-         "export-options.png": (1036, 60, 1280, 420), "progress.png": (0, 778, 560, 800)}
+         "export-options.png": (1036, 76, 1280, 640), "progress.png": (0, 778, 560, 800)}
 ZIP = COMMAND = STREAM = OUT = ""
 state = {"step": "open", "t": time.monotonic()}
 

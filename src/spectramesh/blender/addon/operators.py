@@ -601,8 +601,8 @@ class EXPORT_SCENE_OT_smsh(bpy.types.Operator, ExportHelper, _Job):
             box = layout.box()
             box.use_property_split = False
         box.label(text="Codec Parameters (0: default)")
-        for names in (("tool",), ("rank", "pca_step"), ("clusters", "bases"), ("keyframe",),
-                      ("keyframe_bits",), ("coef_step",)):
+        for names in (("tool",), ("rank",), ("pca_step",), ("clusters", "bases"),
+                      ("keyframe",), ("keyframe_bits",), ("coef_step",)):
             shown = [n for n in names if listed is None or _OPTIONS[n] in listed]
             if shown:
                 row = box.row(align=True)
