@@ -567,7 +567,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                                 [(x.step, x.factor, x.bytes, x.kg, x.lr) for x in tried]))
         if pt is not None and _better(kind, pt, state["best"], fv):
             state["best"] = pt
-        if bar:
+        if bar is not None:  # not `if bar`: a tqdm without a total refuses bool()
             bar.update()
         return pt
 
@@ -621,7 +621,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                     break
             if pt is not None:
                 start = pt.step
-    if bar:
+    if bar is not None:
         bar.close()
     best, closest = state["best"], state["closest"]
     missed = best is None
