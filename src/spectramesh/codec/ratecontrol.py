@@ -514,12 +514,26 @@ def land(cand: _Candidate, kind: str, target: float, fv: int, *,
     return best, tried
 
 
-def _spectral_bits(step: float, prep: Prepared) -> int:
-    """Key-frame bits whose grid step is about the trajectory step (the key-frame's
-    error is the transferred detail's: finer does not pay, coarser dominates)."""
+#: Share of a KG target's error (in energy) that the key-frames' quantisation may take:
+#: their error reaches every frame through the transfer, and it is a floor no step of the
+#: coefficients can lower (samba at KG 0.4 %: 9-bit key-frames alone cost 0.17 % KG).
+KEYFRAME_ERROR_SHARE = 0.1
+
+
+def _spectral_bits(step: float, prep: Prepared, kind: str, target: float) -> int:
+    """Key-frame bits for the spectral tools.
+
+    For a KG target, the coarsest grid whose uniform quantisation error (step / sqrt 12
+    per coordinate, in every frame) stays within :data:`KEYFRAME_ERROR_SHARE` of the
+    target's error energy; otherwise a grid step about the trajectory step.
+    """
     extent = float(np.ptp(prep.X[0], axis=0).max()) or 1.0
-    q = max(step, 1e-9) * prep.diag
-    return int(np.clip(np.ceil(np.log2(extent / q + 1.0)) + 1, 6, 16))
+    if kind == "kg":
+        err = np.sqrt(KEYFRAME_ERROR_SHARE) * target / 100.0 * _kg_denominator(prep.X)
+        q = err * np.sqrt(12.0 / prep.X.size)
+    else:
+        q = max(step, 1e-9) * prep.diag
+    return int(np.clip(np.ceil(np.log2(extent / max(q, 1e-300) + 1.0)), 6, 16))
 
 
 def _at_target(pt: Point, kind: str, target: float, fv: int) -> float:
@@ -595,7 +609,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         else:
             guess = start if start is not None else _Candidate(prep, p, False).start_step(
                 kind, target)
-            bits = _spectral_bits(guess, prep)
+            bits = _spectral_bits(guess, prep, kind, target)
         Jd = default_clusters(nf)
         Js = [int(p.clusters)] if p.clusters is not None else list(dict.fromkeys(
             [1, min(nf, max(2, Jd // 2)), min(nf, max(2, Jd))]))
