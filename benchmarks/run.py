@@ -288,6 +288,9 @@ def main(argv=None) -> int:
                          "results of every section (docs/bench/)")
     ap.add_argument("--only", nargs="*", help="sequence names to run (codec section)")
     ap.add_argument("--quick", action="store_true", help="rd: a few points per codec")
+    ap.add_argument("--rd-codecs", nargs="*",
+                    help="rd: re-measure only these codecs, keeping the stored rows of the "
+                         "others (e.g. spectramesh_auto after a change of the encoder)")
     ap.add_argument("-o", "--output", type=Path, default=OUT)
     args = ap.parse_args(argv)
     from spectramesh import __version__
@@ -347,7 +350,8 @@ def main(argv=None) -> int:
 
         inputs = [DATA / s for s in RD_RUNS if (DATA / s).exists()]
         if inputs:
-            run_rd(inputs, RESULTS / "rd", quick=args.quick)
+            run_rd(inputs, RESULTS / "rd", quick=args.quick, codecs=args.rd_codecs or None,
+                   update=bool(args.rd_codecs))
         else:
             print("rd: skipped (no sequence present)", file=sys.stderr)
 

@@ -217,3 +217,21 @@ def test_paper_points():
     assert all(0 < p["bpvf"] < 3 and 0 < p["kg"] < 2 for p in horse + samba)
     assert paper_points("jump") == [] and sequence_key("chicken_crossing") is None
     assert sequence_key("horse-gallop") == "horse_gallop"
+
+
+def test_update_re_measures_one_codec_and_keeps_the_others(tiny, quick_run, tmp_path):
+    import shutil
+
+    out = tmp_path / "rd-update"
+    shutil.copytree(quick_run.parent, out)
+    before = read_rows(out / "rd.csv")
+    run_rd([tiny], out, quick=True, codecs=["draco"], progress=False, isolate=False,
+           update=True)
+    after = read_rows(out / "rd.csv")
+    assert len(after) == len(before)
+    keep = [(r["codec"], r["params"], r["bytes"]) for r in before if r["codec"] != "draco"]
+    assert [(r["codec"], r["params"], r["bytes"]) for r in after
+            if r["codec"] != "draco"] == keep
+    assert {r["codec"] for r in after} == {r["codec"] for r in before}
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["updated"] == ["draco"] and meta["points"] == len(after)

@@ -261,7 +261,8 @@ def machine_info() -> dict:
 
 def run_rd(inputs, out_dir, quick: bool = False, keep: bool = False, codecs=None,
            progress: bool = True, *, timeout_s: float = DEFAULT_TIMEOUT_S,
-           budget_s: float | None = None, isolate: bool = True) -> Path:
+           budget_s: float | None = None, isolate: bool = True,
+           update: bool = False) -> Path:
     """Run the rate-distortion sweep; return the path of ``rd.csv``.
 
     Parameters
@@ -286,6 +287,9 @@ def run_rd(inputs, out_dir, quick: bool = False, keep: bool = False, codecs=None
         :meth:`spectramesh.baselines.Spectramesh.sweep`).
     isolate : bool
         Run every point in a fresh process (default); False runs them in this one.
+    update : bool
+        Keep the rows of an existing ``rd.csv`` for the codecs not run now (a codec
+        re-measured replaces its rows; the BD-rates and plots cover all of them).
     """
     inputs = [str(p) for p in inputs]
     if not inputs:
@@ -297,6 +301,11 @@ def run_rd(inputs, out_dir, quick: bool = False, keep: bool = False, codecs=None
                 budget_s=budget_s)
     csv_path = out / "rd.csv"
     rows: list[dict] = []
+    if update and csv_path.exists():
+        ran = set(codecs or CODECS)
+        rows = [r for r in read_rows(csv_path) if r["codec"] not in ran]
+        for r in rows:  # back to the CSV's own form
+            r["params"] = json.dumps(r["params"], sort_keys=True, separators=(",", ":"))
     bar = None
     if progress:
         from tqdm import tqdm
@@ -317,7 +326,9 @@ def run_rd(inputs, out_dir, quick: bool = False, keep: bool = False, codecs=None
     from .plots import plot_all
 
     plots = plot_all(rows, out)
-    meta = {"quick": bool(quick), "inputs": inputs, "codecs": list(codecs or CODECS),
+    meta = {"quick": bool(quick), "inputs": inputs,
+            "codecs": list(dict.fromkeys(r["codec"] for r in rows)),
+            "updated": list(codecs or CODECS) if update else None,
             "points": len(rows), "failed": sum(1 for r in rows if r.get("error")),
             "total_s": round(time.perf_counter() - t_start, 1),
             "plots": [p.name for p in plots], "machine": machine_info()}
