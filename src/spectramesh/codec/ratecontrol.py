@@ -583,6 +583,8 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
             state["best"] = pt
         if bar is not None:  # not `if bar`: a tqdm without a total refuses bool()
             bar.update()
+        err = "kg" if kind == "bpvf" else kind
+        state["floor"] = min(x.metric(err, fv) for x in tried) if tried else float("inf")
         return pt
 
     tools = [TOOL_NAMES[p.tool]] if p.tool != "auto" else [ClusterTool.VERTEX_PCA,
@@ -613,7 +615,10 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         Jd = default_clusters(nf)
         Js = [int(p.clusters)] if p.clusters is not None else list(dict.fromkeys(
             [1, min(nf, max(2, Jd // 2)), min(nf, max(2, Jd))]))
+        skip: set[int] = set()
         for i, J in enumerate(Js):
+            if i in skip:
+                continue
             try:
                 cand = SpectralCandidate(prep, p, need_lr, p.align is not False, J, K, bits,
                                          lay, workers=workers)
@@ -635,6 +640,8 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                     break
             if pt is not None:
                 start = pt.step
+            elif i + 2 < len(Js) and kind != "bpvf" and state["floor"] > 2.5 * target:
+                skip.add(i + 1)  # far from the target: skip the middle rung
     if bar is not None:
         bar.close()
     best, closest = state["best"], state["closest"]
