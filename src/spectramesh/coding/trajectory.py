@@ -40,8 +40,11 @@ Payload (``docs/format.md``, "Trajectory blocks")::
     u8 layout, varint r, f64 q
     f32 s[r]                       scales (>= 0, finite)
     u8 predictor[r]                TemporalPredictor of each component
+    u8 weight model                WeightModel: PLAIN, or CONTEXT (MESH only), then
+                                   varint band size[groups x CTX_CLASSES]
     entropy bands: [mean (3 x frames)], the temporal residuals of each component group,
-                   then the weight residuals of each (component group, unit band)
+                   then the weight residuals of each (component group, unit band), or
+                   with CONTEXT of each (component group, context class)
 
 Component groups are ``[0,1), [1,2), [2,4), [4,8), ...``: components of similar scale
 share an entropy model, which keeps the per-band model headers few.
@@ -64,6 +67,7 @@ __all__ = [
     "Layout",
     "SpatialCoder",
     "TemporalPredictor",
+    "WeightModel",
     "block_header",
     "component_groups",
     "decode_block",
@@ -75,6 +79,20 @@ __all__ = [
 _MAX_ABS_INT = 1 << 44
 #: ... and scales beyond this.
 _MAX_SCALE = 1e300
+
+
+#: Context modelling of the mesh-predicted weights: the class of a weight is the
+#: magnitude class of the residuals of the same unit in the previous CTX_SPAN components
+#: (where one part of the mesh moves on its own, all its components have large residuals).
+CTX_SPAN = 4
+CTX_CLASSES = 5
+
+
+class WeightModel(IntEnum):
+    """How the weight residuals are grouped into entropy bands. Values are fixed forever."""
+
+    PLAIN = 0  #: one band per (component group, unit band)
+    CONTEXT = 1  #: MESH only: one band per (component group, context class)
 
 
 class Layout(IntEnum):
@@ -250,6 +268,34 @@ def _weight_bands(W: np.ndarray, shape: BlockShape, layout: Layout, groups: np.n
     return out
 
 
+def _context_classes(W3: np.ndarray, j: int) -> np.ndarray:
+    """Context class ``(units, ch)`` of component ``j``'s weights from components before."""
+    lo = max(0, j - CTX_SPAN)
+    if j == lo:
+        return np.zeros(W3.shape[:2], dtype=np.int64)
+    a = np.abs(W3[:, :, lo:j]).sum(axis=2)
+    # 0 | 1 | 2-3 | 4-7 | >= 8: the bit length of a, capped
+    bl = np.zeros(a.shape, dtype=np.int64)
+    nz = a > 0
+    bl[nz] = np.floor(np.log2(a[nz])).astype(np.int64) + 1
+    return np.minimum(bl, CTX_CLASSES - 1)
+
+
+def _context_bands(W3: np.ndarray, groups: np.ndarray) -> list[np.ndarray]:
+    """The weight residuals ``W3 (units, ch, r)`` as (group, class) bands: component by
+    component, within a component in (unit, channel) order."""
+    out = []
+    for lo, hi in zip(groups[:-1], groups[1:], strict=True):
+        parts = [[] for _ in range(CTX_CLASSES)]
+        for j in range(lo, hi):
+            cls = _context_classes(W3, j)
+            col = W3[:, :, j]
+            for k in range(CTX_CLASSES):
+                parts[k].append(col[cls == k])
+        out += [np.concatenate(p) if p else np.zeros(0, np.int64) for p in parts]
+    return out
+
+
 def _weight_counts(shape: BlockShape, layout: Layout, groups: np.ndarray) -> list[int]:
     ch = 1 if layout == Layout.TRAJECTORY else 3
     rows = np.array([0, shape.units]) if shape.spatial == SpatialCoder.MESH else \
@@ -406,12 +452,25 @@ def encode_block(Z, shape: BlockShape, *, rank: int, step: float, weight_steps=N
         bands.append(band)
         bits["temporal"] += code_length_bits(band)
     W = _weight_residuals(IA, shape, layout)
-    for band in _weight_bands(W, shape, layout, groups):
-        bands.append(band)
-        bits["weights"] += code_length_bits(band)
+    wbands = _weight_bands(W, shape, layout, groups)
+    model = WeightModel.PLAIN
+    wbits = sum(code_length_bits(b) for b in wbands)
+    if shape.spatial == SpatialCoder.MESH and r > 1:
+        wch = 1 if layout == Layout.TRAJECTORY else 3
+        cbands = _context_bands(W.reshape(shape.units, wch, r), groups)
+        cbits = sum(code_length_bits(b) for b in cbands) + 8 * sum(
+            len(ByteWriter().varint(b.size).getvalue()) for b in cbands)
+        if cbits < wbits:
+            model, wbands, wbits = WeightModel.CONTEXT, cbands, cbits
+    bands += wbands
+    bits["weights"] = wbits
     w.u8(int(layout)).varint(r).f64(q)
     w.array(s32, np.float32)
     w.raw(bytes(int(p) for p in preds))
+    w.u8(int(model))
+    if model == WeightModel.CONTEXT:
+        for b in wbands:
+            w.varint(b.size)
     write_bands(w, bands)
     Z_hat = _from_matrix((IA * rs[:, None]) @ E_hat.T, layout, shape.units,
                          shape.frames) + base
@@ -466,12 +525,29 @@ def decode_block(data, shape: BlockShape, weight_steps=None, *, section: str | N
     if raw.size and raw.max() > max(TemporalPredictor):
         raise r_.corrupt(f"unknown temporal predictor {int(raw.max())}", at=at)
     preds = [TemporalPredictor(int(p)) for p in raw]
+    at = r_.pos
+    mid = r_.u8("weight model")
+    if mid > max(WeightModel) or (mid == WeightModel.CONTEXT and
+                                  shape.spatial != SpatialCoder.MESH):
+        raise r_.corrupt(f"weight model {mid} not valid here", at=at)
+    model = WeightModel(mid)
     ch = 3 if layout == Layout.TRAJECTORY else 1
+    wch = 1 if layout == Layout.TRAJECTORY else 3
     groups = component_groups(r)
     counts = [3 * shape.frames] if shape.mean else []
     counts += [int(hi - lo) * ch * shape.frames for lo, hi in zip(groups[:-1], groups[1:],
                                                                    strict=True)]
-    counts += _weight_counts(shape, layout, groups)
+    if model == WeightModel.CONTEXT:
+        at = r_.pos
+        ccounts = [r_.varint("context band size", max_value=shape.units * wch * r)
+                   for _ in range((groups.size - 1) * CTX_CLASSES)]
+        for g, (lo, hi) in enumerate(zip(groups[:-1], groups[1:], strict=True)):
+            if sum(ccounts[g * CTX_CLASSES:(g + 1) * CTX_CLASSES]) != shape.units * wch * (
+                    hi - lo):
+                raise r_.corrupt("context band sizes do not add up", at=at)
+        counts += ccounts
+    else:
+        counts += _weight_counts(shape, layout, groups)
     at = r_.pos
     arrays = read_bands(r_, counts)
     r_.expect_end("trajectory block")
@@ -492,15 +568,32 @@ def decode_block(data, shape: BlockShape, weight_steps=None, *, section: str | N
     rowb = np.array([0, shape.units]) if shape.spatial == SpatialCoder.MESH else \
         np.asarray(shape.bands, dtype=np.int64)
     nb = rowb.size - 1
-    wch = 1 if layout == Layout.TRAJECTORY else 3
     W3 = np.empty((shape.units, wch, r), dtype=np.int64)
-    k = 0
-    for lo, hi in zip(groups[:-1], groups[1:], strict=True):
-        for a, b in zip(rowb[:-1], rowb[1:], strict=True):
-            W3[a:b, :, lo:hi] = ws[k].reshape(b - a, wch, hi - lo)
-            k += 1
-    if k != len(ws) or nb * (groups.size - 1) != len(ws):
-        raise r_.corrupt("trajectory weight bands do not match", at=at)
+    if model == WeightModel.CONTEXT:
+        for g, (lo, hi) in enumerate(zip(groups[:-1], groups[1:], strict=True)):
+            src = ws[g * CTX_CLASSES:(g + 1) * CTX_CLASSES]
+            ptr = [0] * CTX_CLASSES
+            for j in range(lo, hi):
+                cls = _context_classes(W3, j)
+                col = np.empty((shape.units, wch), dtype=np.int64)
+                for k in range(CTX_CLASSES):
+                    mask = cls == k
+                    m = int(mask.sum())
+                    if ptr[k] + m > src[k].size:
+                        raise r_.corrupt("context band runs out", at=at)
+                    col[mask] = src[k][ptr[k]:ptr[k] + m]
+                    ptr[k] += m
+                W3[:, :, j] = col
+            if any(p_ != b_.size for p_, b_ in zip(ptr, src, strict=True)):
+                raise r_.corrupt("context band has values left", at=at)
+    else:
+        k = 0
+        for lo, hi in zip(groups[:-1], groups[1:], strict=True):
+            for a, b in zip(rowb[:-1], rowb[1:], strict=True):
+                W3[a:b, :, lo:hi] = ws[k].reshape(b - a, wch, hi - lo)
+                k += 1
+        if k != len(ws) or nb * (groups.size - 1) != len(ws):
+            raise r_.corrupt("trajectory weight bands do not match", at=at)
     IA = _weight_rebuild(W3.reshape(shape.units, wch * r), shape, layout, r)
     if IA.size and np.abs(IA).max() > _MAX_ABS_INT:
         raise r_.corrupt("decoded trajectory weights out of range", at=at)
