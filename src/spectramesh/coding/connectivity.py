@@ -1,8 +1,12 @@
-"""Lossless coding of a face array in the caller's face order, corner order and labels.
+"""Lossless coding of a face array: in the caller's face order, or in the coder's own.
 
-The decoder gets back exactly ``F`` (same faces, same order, same first corner of each
-face, same vertex indices), on any mesh: open, closed, several components, non-manifold
-edges and vertices, unreferenced vertices, repeated or degenerate faces.
+By default (method 1, this module) the decoder gets back exactly ``F`` (same faces, same
+order, same first corner of each face, same vertex indices), on any mesh: open, closed,
+several components, non-manifold edges and vertices, unreferenced vertices, repeated or
+degenerate faces. With ``any_order=True`` (method 2, :mod:`.conquest`) it gets back the
+same oriented faces and vertex indices in an order the coder chooses, for a fraction of
+the size (on the shared meshes: 3.9 to 10 bits per vertex instead of 15 to 27); see
+:func:`encode_connectivity_any_order`.
 
 How it codes (``docs/format.md``, "Connectivity"). The faces are visited in their input
 order; encoder and decoder keep the same state (:class:`_State`): the *open* half-edges
@@ -68,12 +72,14 @@ import numpy as np
 
 from ..bitstream.primitives import ByteReader, ByteWriter
 from ..errors import FaceIndexError, InputError
-from . import entropy
+from . import conquest, entropy
 
 __all__ = ["N_EDGE_CANDIDATES", "connectivity_vertex_count", "decode_connectivity",
-           "encode_connectivity", "read_connectivity", "write_connectivity"]
+           "encode_connectivity", "encode_connectivity_any_order", "read_connectivity",
+           "write_connectivity"]
 
-METHOD_GATED = 1  #: the method written; values are fixed forever (0: format 1.0, below)
+METHOD_GATED = 1  #: the method written by default; values are fixed forever (0: format 1.0)
+METHOD_ANY_ORDER = conquest.METHOD_ANY_ORDER  #: 2, the faces in the coder's order (opt-in)
 N_EDGE_CANDIDATES = 3  #: edge candidates that get a symbol of their own
 MAX_VERTICES = 1 << 28
 MAX_FACES = 1 << 23  #: bounds the decoder's memory and time on garbage
@@ -524,12 +530,22 @@ class _Encoder:
         return far_modes, new_modes, self.bands
 
 
-def write_connectivity(writer: ByteWriter, F, n_vertices: int) -> None:
-    """Append the coded face array to ``writer`` (see :func:`encode_connectivity`)."""
-    _write(writer, F, n_vertices)
+def write_connectivity(writer: ByteWriter, F, n_vertices: int, *,
+                       any_order: bool = False) -> np.ndarray:
+    """Append the coded face array to ``writer`` (see :func:`encode_connectivity`).
+
+    Returns
+    -------
+    (m,3) int64 array
+        The faces exactly as :func:`read_connectivity` will return them: ``F`` itself, or
+        with ``any_order`` the same set of oriented faces in the coder's order.
+    """
+    if any_order:
+        return conquest.write_any_order(writer, _check_faces(F, n_vertices), int(n_vertices))
+    return _write(writer, F, n_vertices)
 
 
-def _write(writer: ByteWriter, F, n_vertices: int, force=None) -> None:
+def _write(writer: ByteWriter, F, n_vertices: int, force=None) -> np.ndarray:
     """:func:`write_connectivity`; ``force``: see :meth:`_Encoder.finish` (tests)."""
     F = _check_faces(F, n_vertices)
     enc = _Encoder(int(n_vertices))
@@ -543,10 +559,11 @@ def _write(writer: ByteWriter, F, n_vertices: int, force=None) -> None:
         writer.varint(len(b))
     bands = [[_SIGNED[x] for x in b] if _X <= i < _FAR else b for i, b in enumerate(bands)]
     entropy.write_bands(writer, [b for b in bands if b])  # the sizes say which are empty
+    return F
 
 
-def encode_connectivity(F, n_vertices: int) -> bytes:
-    """Return the face array coded losslessly, in its own face order and corner order.
+def encode_connectivity(F, n_vertices: int, *, any_order: bool = False) -> bytes:
+    """Return the face array coded losslessly.
 
     Parameters
     ----------
@@ -554,6 +571,12 @@ def encode_connectivity(F, n_vertices: int) -> bytes:
         Faces, indices into ``0..n_vertices-1``; any order, any mesh.
     n_vertices : int
         Number of vertices (may exceed the largest index: unreferenced vertices).
+    any_order : bool
+        False (default): method 1, the decoder returns exactly ``F`` (same face order,
+        same first corners). True: method 2, the decoder returns the same set of faces,
+        each with its orientation and vertex indices, in an order the coder chooses (and
+        each face possibly rotated): much smaller (see ``docs/format.md``). Use
+        :func:`encode_connectivity_any_order` to get that face array without decoding.
 
     Returns
     -------
@@ -561,8 +584,35 @@ def encode_connectivity(F, n_vertices: int) -> bytes:
         Deterministic: the same input gives the same bytes.
     """
     w = ByteWriter()
-    write_connectivity(w, F, n_vertices)
+    write_connectivity(w, F, n_vertices, any_order=any_order)
     return w.getvalue()
+
+
+def encode_connectivity_any_order(F, n_vertices: int) -> tuple[bytes, np.ndarray]:
+    """Code the faces in the coder's own order (method 2); return the bytes and the faces
+    the decoder will return.
+
+    Parameters
+    ----------
+    F : (m,3) integer array
+        Faces, indices into ``0..n_vertices-1``; any mesh (boundaries, several
+        components, non-manifold edges and vertices, degenerate or repeated faces).
+    n_vertices : int
+        Number of vertices; their numbering is kept.
+
+    Returns
+    -------
+    data : bytes
+        Deterministic: the same input gives the same bytes.
+    faces : (m,3) int64 array
+        Exactly :func:`decode_connectivity` ``(data)``: the faces of ``F`` (as a multiset
+        of oriented triangles, each possibly cyclically rotated, never flipped) in the
+        decoder's order. Code everything that depends on the face order (key-frames,
+        attributes) with this array.
+    """
+    w = ByteWriter()
+    faces = write_connectivity(w, F, n_vertices, any_order=True)
+    return w.getvalue(), faces
 
 
 # --------------------------------------------------------------------------- decoder
@@ -590,7 +640,7 @@ def read_connectivity(reader: ByteReader, n_vertices: int | None = None,
     """
     at = reader.pos
     method = reader.u8("connectivity method")
-    if method not in (METHOD_GATED, METHOD_IN_ORDER):
+    if method not in (METHOD_GATED, METHOD_IN_ORDER, METHOD_ANY_ORDER):
         raise reader.corrupt(f"unknown connectivity method {method}", at=at)
     n = reader.varint("vertex count", max_value=MAX_VERTICES - 1)
     if n == 0 or (n_vertices is not None and n != n_vertices):
@@ -602,6 +652,8 @@ def read_connectivity(reader: ByteReader, n_vertices: int | None = None,
         raise reader.corrupt(f"face count {m}, expected {n_faces}", at=at)
     if method == METHOD_IN_ORDER:
         return _read_in_order(reader, n, m)
+    if method == METHOD_ANY_ORDER:
+        return conquest.read_any_order(reader, n, m)
     at = reader.pos
     far_modes = [reader.u8("FAR mode") for _ in range(_ROLES)]
     new_modes = [reader.u8("NEW mode") for _ in range(_ROLES)]
@@ -730,7 +782,8 @@ def decode_connectivity(data: bytes | memoryview, n_vertices: int | None = None,
     Returns
     -------
     (m,3) int64 array
-        Exactly the encoder's ``F``.
+        Method 0 and 1: exactly the encoder's ``F``. Method 2 (``any_order``): the faces
+        in the coder's order, as :func:`encode_connectivity_any_order` returns them.
     """
     r = ByteReader(data, section="connectivity")
     F = read_connectivity(r, n_vertices, n_faces)
