@@ -11,9 +11,11 @@ vertex, as valence-driven coders do (Touma & Gotsman 1998, Alliez & Desbrun 2001
 operations are those of Gumhold & Strasser's cut-border machine). The fan of the focus is
 completed before the focus moves on, so the decision "does this face close the fan" is
 coded in the context of the focus's degree so far: that is the valence distribution,
-learned without sending valences, at Touma-Gotsman rates (about 1.3 to 2.3 bits per
-vertex on the shared meshes), and the decoder needs no valence bookkeeping that garbage
-could make inconsistent. Edgebreaker would have cost as much for the topology but gives
+learned without sending valences, at Touma-Gotsman rates (1.5 to 2.3 bits per vertex
+on the shared closed meshes), and the decoder needs no valence bookkeeping that garbage
+could make inconsistent. The focus may be chosen freely, so it can follow the caller's
+vertex numbering (rule ``LABEL_ORDER``), which makes the labels cheap where that
+numbering came from a traversal; Edgebreaker's order is fixed by the topology and has
 no such context. Mesh boundaries are closed by one *dummy* vertex per boundary loop
 (Touma & Gotsman), so the machine only ever sees closed surfaces.
 
@@ -46,11 +48,13 @@ operation  the third vertex ``x`` is ...
            loops become one (one per handle of the surface)
 =========  ==============================================================================
 
-The focus stays on ``o`` until ``CL`` (then it moves to ``r``) or ``CLOSE`` (then the
-next loop is popped from the stack; when none is left, the next component starts from a
-seed face of three new vertices). The operation is sent as up to three binary-ish
-symbols: *glued left?* (context: the degree of ``v``), *closes the triangle?*, *glued
-right?* (context: the degree of ``r``), then the kind (``NEW NEWD SPLIT MERGE``).
+The focus stays on ``o`` until its fan is complete (``CL``, ``CLOSE``); then the focus
+rule, chosen by the encoder per stream (it tries both), moves it: ``SPIRAL`` to ``l`` (or,
+after ``CLOSE``, to the most recent live loop of the stack), ``LABEL_ORDER`` to the live
+node of smallest label in any loop. When no node is left the next component starts from a
+seed face of three new vertices. The operation is sent as up to three binary symbols:
+*glued left?* (context: the degree of ``v``), *closes the loop?*, *glued right?*
+(context: the degree of ``r``), then the kind (``NEW NEWD SPLIT MERGE``).
 
 **Labels.** Each new vertex's label is a symbol: one of up to :data:`N_CANDIDATES`
 candidates computed from the state (unused labels next to the labels already around the
@@ -85,11 +89,11 @@ METHOD_ANY_ORDER = 2  #: connectivity method byte; fixed forever
 NEW, NEWD, SPLIT, MERGE = 0, 1, 2, 3  # the kind symbol's values
 CL, CR, CLOSE = 4, 5, 6  # from the glue symbols
 
-N_DEG = 10  #: degree classes 1, 2, ..., 10+ of the glue contexts
+N_DEG = 8  #: degree classes 1, 2, ..., 8+ of the glue contexts
 N_CANDIDATES = 8  #: label candidates with a symbol of their own
 ESC, REUSE = N_CANDIDATES, N_CANDIDATES + 1
 N_LABEL_SYMBOLS = N_CANDIDATES + 2
-N_ESC_MODES = 4  #: references of ESC values: last + 1, label(r), label(v), parallelogram
+N_ESC_MODES = 5  #: references of ESC values: last + 1, label(r), label(v), parallelogram, 0
 # label symbols are stored as 0, -1, 1, -2, ... (a small central range)
 _SIGNED = [(s + 1) // 2 * (-1 if s % 2 else 1) for s in range(N_LABEL_SYMBOLS)]
 _UNSIGNED = {v: s for s, v in enumerate(_SIGNED)}
@@ -528,11 +532,12 @@ class _State:
         return out
 
     def esc_refs(self, refs: tuple[int, int, int, int, int] | None) -> tuple[int, ...]:
-        """References of the ESC modes: last + 1, label(r), label(v), parallelogram."""
+        """References of the ESC modes: last + 1, label(r), label(v), parallelogram, and 0
+        (the rank itself: for labels with no local order)."""
         if refs is None:
-            return (self.last + 1,) * N_ESC_MODES
+            return (self.last + 1,) * (N_ESC_MODES - 1) + (0,)
         lv, lr, _, _, par = refs
-        return self.last + 1, lr, lv, par
+        return self.last + 1, lr, lv, par, 0
 
     def unused_rank(self, x: int) -> int:
         """Number of unused labels below ``x`` (``x`` clipped to ``0..n``)."""
