@@ -85,9 +85,8 @@ __all__ = ["N_CANDIDATES", "read_any_order", "virtual_mesh", "write_any_order"]
 
 METHOD_ANY_ORDER = 2  #: connectivity method byte; fixed forever
 
-# operations
-NEW, NEWD, SPLIT, MERGE = 0, 1, 2, 3  # the kind symbol's values
-CL, CR, CLOSE = 4, 5, 6  # from the glue symbols
+# values of the kind symbol (CL, CR and CLOSE come from the glue flags)
+NEW, NEWD, SPLIT, MERGE = 0, 1, 2, 3
 
 N_DEG = 8  #: degree classes 1, 2, ..., 8+ of the glue contexts
 N_CANDIDATES = 8  #: label candidates with a symbol of their own
@@ -462,7 +461,8 @@ class _State:
         self.opp[y] = v
         self.size[front] = L - d + 1
         self.size[back] = d
-        self.stack.append(back)
+        if not self.rule:  # LABEL_ORDER finds its loops through the nodes
+            self.stack.append(back)
         self.cur = front
         self._face(vr, v, vy)
         return y, y2
@@ -626,7 +626,7 @@ class _Encoder:
                 if twin[h2] == end:
                     break
                 h = twin[h2]
-        raise AssertionError("face in no gap")  # the virtual mesh is a closed surface
+        raise RuntimeError("internal error: a face in no gap")  # a closed surface has none
 
     def _offset(self, i: int) -> int:
         """Steps from the focus to node ``i`` along the current loop."""
@@ -715,7 +715,7 @@ class _Encoder:
                 self._node_he(y, h_xr)
                 self._node_he(o, h_vx)
         if st.n_real != m:
-            raise AssertionError("conquest missed faces")
+            raise RuntimeError("internal error: the conquest missed faces")
 
     def finish(self, esc_mode: int | None = None) -> tuple[int, list[list[int]]]:
         """Choose the ESC reference (the cheapest, or ``esc_mode``); return it and the
