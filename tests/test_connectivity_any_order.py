@@ -293,8 +293,10 @@ def test_hostile_headers_are_refused_before_allocating():
 
 @pytest.mark.parametrize("rel,bound", [
     ("horse_gallop/horse_gallop.npz", 7.5),  # measured 7.1 bits per vertex (method 1: 14.9)
+    ("jump/jump.npz", 4.2),  # 3.9 (24.7): numbered row by row, the label order rule
+    ("samba/samba.npz", 9.9),  # 9.4 (25.2): a numbering with little local order
     ("chicken_crossing/chicken_crossing.npz", 8.0),  # 7.6 (27.3): 41 parts, boundaries
-    ("cesium_man/cesium_man.npz", 12.5),  # 11.9 (14.3): seams, 138 parts, bowties
+    ("cesium_man/cesium_man.npz", 12.5),  # 11.8 (14.3): seams, 138 parts, bowties
 ])
 def test_real_faces_same_set_and_size(rel, bound):
     d = np.load(shared_file(rel))

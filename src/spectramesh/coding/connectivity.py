@@ -5,7 +5,7 @@ order, same first corner of each face, same vertex indices), on any mesh: open, 
 several components, non-manifold edges and vertices, unreferenced vertices, repeated or
 degenerate faces. With ``any_order=True`` (method 2, :mod:`.conquest`) it gets back the
 same oriented faces and vertex indices in an order the coder chooses, for a fraction of
-the size (on the shared meshes: 3.9 to 10 bits per vertex instead of 15 to 27); see
+the size (3.9 to 9.5 bits per vertex instead of 14.9 to 27.3 on the shared meshes); see
 :func:`encode_connectivity_any_order`.
 
 How it codes (``docs/format.md``, "Connectivity"). The faces are visited in their input
