@@ -181,7 +181,11 @@ class VertexCandidate(_Candidate):
         kg, lr = self.quality(self.Y, Y_hat)
         plan = self.plan(step, r)
         return Point(step, factor, self.overhead + len(blk.data), kg, lr,
-                     build=lambda: (self._stream(plan, blk.data), plan), ranks=(r,))
+                     build=lambda: (self._stream(plan, blk.data), plan, kg, lr), ranks=(r,))
+
+
+#: Frames per cluster on which a spectral evaluation runs the transfer during the search.
+SUBSET_FRAMES = 24
 
 
 class SpectralCandidate(_Candidate):
@@ -210,7 +214,13 @@ class SpectralCandidate(_Candidate):
             C_key = basis.project(K)
             st = {"frames": frames, "key": key, "coded": coded, "K": K, "basis": basis,
                   "C_key": C_key, "bands": default_bands(basis.k),
-                  "scale": spectral_scale(K, F)}
+                  "scale": spectral_scale(K, F), "key_err2": 0.0, "key_lr": 0.0}
+            if key >= 0:  # the key frame decodes to the decoded key-frame
+                st["key_err2"] = float(((Y[key] - K) ** 2).sum())
+                if need_lr:
+                    from ..metrics import lr_error
+
+                    st["key_lr"] = float(lr_error(Y[key][None], K[None], F))
             if coded.size:
                 C = basis.project(Y[coded])
                 Z = np.ascontiguousarray((C - C_key).transpose(1, 2, 0))
@@ -246,18 +256,24 @@ class SpectralCandidate(_Candidate):
         return assemble_stream(self.prep, self.p, plan, self.motion_bytes, self.Y,
                                self.clustering.labels, self.key_bytes, infos, payloads)
 
-    def evaluate(self, step: float, factor: float = 1.0, ranks=None) -> Point:
+    def evaluate(self, step: float, factor: float = 1.0, ranks=None, *,
+                 full: bool = False) -> Point:
+        """One closed-loop evaluation. The transfer, the costly part, runs on up to
+        :data:`SUBSET_FRAMES` evenly spaced frames of each cluster unless ``full`` (the
+        error is then an unbiased estimate; the stream's bytes are exact either way, and
+        the stream itself is built from a full evaluation)."""
         flags = DecoderFlags(self.p.decoder)
-        Y_hat = np.empty_like(self.Y)
         infos, payloads, ranks_out, size = [], [], [], self.overhead
+        err2, lr_parts = 0.0, []
         for j, st in enumerate(self.states):
             basis = st["basis"]
-            if st["key"] >= 0:
-                Y_hat[st["key"]] = st["K"]
+            err2 += st["key_err2"]
+            lr_parts.append((np.array([st["key_lr"]]), 1 if st["key"] >= 0 else 0))
             transfer = np.zeros(st["coded"].size, dtype=bool)
             if not st["coded"].size:
                 infos.append(self._info(st, step, transfer))
                 payloads.append(b"")
+                ranks_out.append(0)
                 continue
             q = step * st["scale"]
             steps = default_steps(q, st["bands"], tilt=self.p.step_tilt)
@@ -265,29 +281,46 @@ class SpectralCandidate(_Candidate):
                 else int(ranks[j])
             blk = encode_block(st["Z"], st["shape"], rank=r, step=q, weight_steps=steps,
                                layout=self.layout, svd=st["svd"])
-            C_hat = st["C_key"] + blk.Z_hat.transpose(2, 0, 1)
+            n = st["coded"].size
+            sub = np.arange(n) if full or n <= SUBSET_FRAMES else np.unique(
+                np.linspace(0, n - 1, SUBSET_FRAMES).round().astype(np.int64))
+            C_hat = st["C_key"] + blk.Z_hat[:, :, sub].transpose(2, 0, 1)
             P = basis.reconstruct(C_hat)
             out = P
+            Yc = self.Y[st["coded"][sub]]
             if "dt" in st:
                 re = (basis.U, basis.M, C_hat) if flags & DecoderFlags.REIMPOSE else None
                 T = st["dt"].transfer(P, reimpose=re)
-                Yc = self.Y[st["coded"]]
                 if flags & DecoderFlags.FRAME_CHOICE:
-                    transfer = ((T - Yc) ** 2).sum(axis=(1, 2)) < ((P - Yc) ** 2).sum(axis=(1, 2))
-                    out = np.where(transfer[:, None, None], T, P)
+                    use = ((T - Yc) ** 2).sum(axis=(1, 2)) < ((P - Yc) ** 2).sum(axis=(1, 2))
+                    out = np.where(use[:, None, None], T, P)
+                    transfer[sub] = use
                 else:
                     out = T
-            Y_hat[st["coded"]] = out
+            err2 += float(((out - Yc) ** 2).sum()) * (n / sub.size)
+            if self.need_lr:
+                from ..metrics import lr_per_frame
+
+                lr_parts.append((lr_per_frame(Yc, out, self.prep.F), n))
             infos.append(self._info(st, step, transfer))
             payloads.append(blk.data)
             ranks_out.append(r)
             size += len(blk.data)
-        kg, lr = self.quality(self.Y, Y_hat)
+        kg = 100.0 * np.sqrt(err2) / self.denom
+        lr = None
+        if self.need_lr:
+            # LR averages over every frame (each part: per-frame values, frames it stands for)
+            total = sum(float(np.mean(v)) * n for v, n in lr_parts)
+            lr = total / self.prep.n_frames
         plan = Plan(ClusterTool.SPECTRAL_PCA, len(self.states), self.bases, float(step),
                     max(ranks_out) if ranks_out else None, self.layout, self.bits, self.align)
-        return Point(step, factor, size, kg, lr,
-                     build=lambda: (self._stream(plan, infos, payloads), plan),
-                     ranks=tuple(ranks_out))
+        ranks_t = tuple(ranks_out)
+        if full:
+            build = (lambda: (self._stream(plan, infos, payloads), plan, kg, lr))
+        else:
+            def build():
+                return self.evaluate(step, factor, ranks_t, full=True).build()
+        return Point(step, factor, size, kg, lr, build=build, ranks=ranks_t)
 
 
 def _aim(kind: str, target: float) -> float:
@@ -347,6 +380,8 @@ def search_step(cand: _Candidate, kind: str, target: float, fv: int, *,
             break
         if len(pts) >= 2:
             a, b = pts[-2], pts[-1]
+            if a.bytes == b.bytes and a.kg == b.kg:
+                break  # saturated: the step no longer changes anything
             da = np.log(b.metric(kind, fv)) - np.log(a.metric(kind, fv))
             dq = np.log(b.step) - np.log(a.step)
             if abs(dq) > 1e-9 and da * sign > 0.05 * abs(dq):
@@ -390,16 +425,33 @@ def land(cand: _Candidate, kind: str, target: float, fv: int, *,
         return q, ranks
 
     base, base_ranks = at(1.0, seed.step)
-    if base is not None and _better(kind, base, best, fv):
+    scale = 1.0
+    if base is None:
+        # infeasible at these ranks: fewer components for a size target, more for a
+        # quality target, until it is feasible or the rank cannot move
+        toward = 1.0 / RANK_GROWTH if kind == "bpvf" else RANK_GROWTH
+        prev_ranks, q0 = base_ranks, seed.step
+        for _ in range(6):
+            scale *= toward
+            cur, ranks = at(scale, q0)
+            if ranks == prev_ranks:
+                break
+            prev_ranks = ranks
+            if cur is not None:
+                base, base_ranks = cur, ranks
+                break
+            q0 = tried[-1].step
+    if base is None:
+        return best, tried
+    if _better(kind, base, best, fv):
         best = base
+    start_scale = scale
     for direction in (RANK_GROWTH, 1.0 / RANK_GROWTH):
-        scale, prev, prev_ranks = 1.0, base, base_ranks
+        scale, prev, prev_ranks = start_scale, base, base_ranks
         while True:
             scale *= direction
-            q0 = prev.step if prev is not None else seed.step
-            cur, ranks = at(scale, q0)
-            if ranks == prev_ranks or cur is None or prev is None or not _better(
-                    kind, cur, prev, fv):
+            cur, ranks = at(scale, prev.step)
+            if ranks == prev_ranks or cur is None or not _better(kind, cur, prev, fv):
                 if cur is not None and _better(kind, cur, best, fv):
                     best = cur
                 break
@@ -419,31 +471,23 @@ def _spectral_bits(step: float, prep: Prepared) -> int:
     return int(np.clip(np.ceil(np.log2(extent / q + 1.0)) + 1, 6, 16))
 
 
-def candidates(prep: Prepared, p: EncodeParams, kind: str, target: float):
-    """Yield candidate builders, cheapest and most promising first (lazily: a spectral
-    candidate computes its bases only when it is reached)."""
-    need_lr = kind == "lr"
-    tools = [TOOL_NAMES[p.tool]] if p.tool != "auto" else [ClusterTool.VERTEX_PCA,
-                                                            ClusterTool.SPECTRAL_PCA]
-    aligns = [bool(p.align)] if p.align is not None else [True, False]
-    nf, n = prep.n_frames, prep.n_vertices
-    for tool in tools:
-        if tool == ClusterTool.VERTEX_PCA:
-            lay = _pca_layout(p.layout, tool)
-            for al in aligns:
-                yield lambda al=al, lay=lay: VertexCandidate(prep, p, need_lr, al, lay)
-        elif tool == ClusterTool.SPECTRAL_PCA:
-            K = default_bases(n) if p.bases is None else int(p.bases)
-            Js = [int(p.clusters)] if p.clusters is not None else sorted(
-                {1, min(nf, max(2, default_clusters(nf) // 2))})
-            lay = _pca_layout(p.layout, tool)
-            for J in Js:
-                yield ("spectral", J, K, lay)
+def _at_target(pt: Point, kind: str, target: float, fv: int) -> float:
+    """A probe's bytes moved along the typical slope to the target: to compare two
+    candidates from one evaluation each."""
+    m = pt.metric(kind, fv)
+    if kind == "bpvf":
+        return pt.kg * (m / target) ** (_SLOPE["kg"] / -_SLOPE["bpvf"])
+    return pt.bytes * (m / target) ** (-_SLOPE["bpvf"] / _SLOPE[kind])
 
 
 def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 progress: bool = False):
-    """Return ``(stream bytes, plan, report)`` for ``p``'s target (or the default one)."""
+    """Return ``(stream bytes, plan, report)`` for ``p``'s target (or the default one).
+
+    The stages: the vertex-domain tool (aligned or not: one probe each decides), then the
+    spectral tool with one cluster and, when that one fights its transfer floor (its
+    error falls little with a finer step) or misses, with more clusters.
+    """
     t0 = time.perf_counter()
     targets = p.targets or {"kg": DEFAULT_TARGET_KG}
     (kind, target), = targets.items()
@@ -451,51 +495,77 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         raise InputError("rate control chooses among the trajectory tools; the predictive "
                          "tool takes fixed parameters (clusters, bases, coef_step)")
     fv = prep.n_frames * prep.n_vertices
+    need_lr = kind == "lr"
     outcomes: list[Outcome] = []
-    best: Point | None = None
+    state = {"best": None, "closest": None}
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(desc="rate control", leave=False, unit="candidate")
-    vertex_best_step = None
-    closest: Point | None = None
-    for c in candidates(prep, p, kind, target):
+
+    def run(cand, start=None) -> Point | None:
         t = time.perf_counter()
-        if isinstance(c, tuple):
-            _, J, K, lay = c
-            # the vertex tool's step is a good start: the tools share the step's meaning
-            start = vertex_best_step
-            if p.keyframe_bits is not None:
-                bits = int(p.keyframe_bits)
-            else:
-                guess = start if start is not None else _Candidate(prep, p, False).start_step(
-                    kind, target)
-                bits = _spectral_bits(guess, prep)
-            try:
-                cand = SpectralCandidate(prep, p, kind == "lr", p.align is not False, J, K,
-                                         bits, lay)
-            except InputError:
-                continue
-        else:
-            cand = c()
-            start = None
         pt, tried = land(cand, kind, target, fv, start=start)
         for x in tried:
+            c = state["closest"]
             gap = abs(np.log(x.metric(kind, fv) / target))
-            if closest is None or gap < abs(np.log(closest.metric(kind, fv) / target)):
-                closest = x
+            if c is None or gap < abs(np.log(c.metric(kind, fv) / target)):
+                state["closest"] = x
         outcomes.append(Outcome(cand.name, pt, len(tried), time.perf_counter() - t,
                                 [(x.step, x.factor, x.bytes, x.kg, x.lr) for x in tried]))
-        if pt is not None and isinstance(cand, VertexCandidate) and (
-                vertex_best_step is None or _better(kind, pt, best, fv)):
-            vertex_best_step = pt.step
-        if pt is not None and _better(kind, pt, best, fv):
-            best = pt
+        if pt is not None and _better(kind, pt, state["best"], fv):
+            state["best"] = pt
         if bar:
             bar.update()
+        return pt
+
+    tools = [TOOL_NAMES[p.tool]] if p.tool != "auto" else [ClusterTool.VERTEX_PCA,
+                                                            ClusterTool.SPECTRAL_PCA]
+    nf, n = prep.n_frames, prep.n_vertices
+    vertex_step = None
+    if ClusterTool.VERTEX_PCA in tools:
+        lay = _pca_layout(p.layout, ClusterTool.VERTEX_PCA)
+        aligns = [bool(p.align)] if p.align is not None else [True, False]
+        cands = [VertexCandidate(prep, p, need_lr, al, lay) for al in aligns]
+        if len(cands) > 1:
+            q0 = cands[0].start_step(kind, target)
+            probes = [c.evaluate(q0, RANK_RULE_FACTOR) for c in cands]
+            score = [_at_target(x, kind, target, fv) for x in probes]
+            cands = [cands[int(np.argmin(score))]]
+        pt = run(cands[0])
+        vertex_step = pt.step if pt is not None else None
+    if ClusterTool.SPECTRAL_PCA in tools:
+        K = default_bases(n) if p.bases is None else int(p.bases)
+        lay = _pca_layout(p.layout, ClusterTool.SPECTRAL_PCA)
+        start = vertex_step
+        if p.keyframe_bits is not None:
+            bits = int(p.keyframe_bits)
+        else:
+            guess = start if start is not None else _Candidate(prep, p, False).start_step(
+                kind, target)
+            bits = _spectral_bits(guess, prep)
+        Js = [int(p.clusters)] if p.clusters is not None else [
+            1, min(nf, max(2, default_clusters(nf) // 2))]
+        for i, J in enumerate(dict.fromkeys(Js)):
+            try:
+                cand = SpectralCandidate(prep, p, need_lr, p.align is not False, J, K, bits,
+                                         lay)
+            except InputError:
+                continue
+            pt = run(cand, start)
+            if i + 1 < len(Js) and pt is not None:
+                # does a finer step still pay? if the error hardly falls, the transfer's
+                # floor is near: more clusters may pay, else they cannot
+                finer = cand.evaluate(pt.step / 3.0, 1.0, pt.ranks)
+                err = "kg" if kind == "bpvf" else kind
+                if finer.metric(err, fv) < 0.65 * pt.metric(err, fv):
+                    break
+            if pt is not None:
+                start = pt.step
     if bar:
         bar.close()
+    best, closest = state["best"], state["closest"]
     missed = best is None
     if missed:
         if closest is None:
@@ -506,12 +576,12 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         warnings.warn(f"no plan reaches {kind} <= {target:g}; the closest reached "
                       f"{closest.metric(kind, fv):.4g}", stacklevel=3)
         best = closest
-    data, plan = best.build()
+    data, plan, kg, lr = best.build()
     report = {
         "target": {kind: target},
         "target_met": not missed,
-        "reached": {"kg": best.kg, "bpvf": 8.0 * len(data) / fv,
-                    **({"lr": best.lr} if best.lr is not None else {})},
+        "reached": {"kg": kg, "bpvf": 8.0 * len(data) / fv,
+                    **({"lr": lr} if lr is not None else {})},
         "rate_control": {"candidates": [
             {"name": o.name, "evals": o.evals, "seconds": round(o.seconds, 3),
              "bytes": None if o.point is None else o.point.bytes,
