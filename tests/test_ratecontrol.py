@@ -236,3 +236,27 @@ def test_tools_section_is_checked(walker):
     p.sections = [s for s in p.sections if s.tag != 13]  # TOOLS dropped: a 1.0 reading
     with pytest.raises(FormatError):
         spectramesh.decode(seal(p))
+
+
+def test_any_face_order_keeps_the_face_set_and_vertex_order(walker):
+    exact = spectramesh.encode(walker, tool="vertex", workers=1)
+    data = spectramesh.encode(walker, tool="vertex", any_face_order=True, workers=1)
+    info = stream_info(data)
+    assert info["sections"]["CONNECTIVITY"]["bytes"] < 0.6 * stream_info(exact)[
+        "sections"]["CONNECTIVITY"]["bytes"]
+    out = spectramesh.decode(data, workers=1)
+
+    def canon(F):  # each face rotated to its smallest index first, orientation kept
+        F = np.asarray(F)
+        r = np.argmin(F, axis=1)
+        rows = np.arange(len(F))[:, None]
+        return sorted(map(tuple, F[rows, (r[:, None] + np.arange(3)) % 3]))
+
+    assert canon(out.faces) == canon(walker.faces)
+    # the vertex order is the caller's: the error is that of the exact-order stream
+    ref = spectramesh.decode(exact, workers=1)
+    assert metrics.kg_error(walker.vertices, out.vertices) == pytest.approx(
+        metrics.kg_error(walker.vertices, ref.vertices), rel=0.05)
+    data2 = spectramesh.encode(walker, target_kg=1.0, any_face_order=True, workers=1)
+    kg = metrics.kg_error(walker.vertices, spectramesh.decode(data2).vertices)
+    assert 0.85 <= kg <= 1.0

@@ -88,6 +88,10 @@ def register(sub) -> None:
                    help="coding tool: predictive spectral coefficients (format 1.0), "
                    "trajectory PCA of spectral coefficients with deformation transfer, or "
                    "trajectory PCA of vertex positions (default: chosen)")
+    g.add_argument("--any-face-order", action="store_true",
+                   help="code the faces in the coder's own order (2-4x smaller "
+                   "connectivity; faces may come back reordered and rotated, the vertex "
+                   "order stays exact)")
     g.add_argument("--rank", type=int, metavar="R",
                    help="temporal components of the trajectory tools (default: chosen)")
     g.add_argument("--pca-step", type=float, metavar="S",
@@ -186,6 +190,8 @@ def _default_kg() -> float:
 
 def _encode_params(args) -> dict:
     params = {"keyframe": args.keyframe, "tool": args.tool}
+    if args.any_face_order:
+        params["any_face_order"] = True
     for name in ("clusters", "bases", "keyframe_bits", "coef_step", "step_tilt", "rank",
                  "pca_step", "target_kg", "target_bpvf", "target_lr"):
         v = getattr(args, name)

@@ -14,7 +14,7 @@ from ..bitstream import SectionTag, write_container
 from ..cluster import keyframes as choose_keyframes
 from ..cluster import kmedoids
 from ..coding.coefficients import default_bands, default_steps, encode_cluster_coefficients
-from ..coding.connectivity import encode_connectivity
+from ..coding.connectivity import encode_connectivity, encode_connectivity_any_order
 from ..coding.keyframes import Traversal, coding_order, encode_keyframes
 from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
 from ..errors import InputError
@@ -294,6 +294,8 @@ class Prepared:
     X : (F, V, 3) float64
         The input positions relative to ``origin``.
     F : (T, 3) int64
+        The faces exactly as the decoder will have them (the caller's, or with
+        ``any_face_order`` the connectivity coder's order).
     origin : (3,) float64
     diag : float
         Bounding-box diagonal of ``X``.
@@ -350,11 +352,19 @@ class Prepared:
         return self._conn
 
 
-def prepare(animation: Animation) -> Prepared:
-    """Return the input centred on the reference frame, with its rigid motion found."""
+def prepare(animation: Animation, *, any_face_order: bool = False) -> Prepared:
+    """Return the input centred on the reference frame, with its rigid motion found.
+
+    With ``any_face_order`` the faces are coded first, in the connectivity coder's own
+    order, and everything after works on the faces the decoder will have.
+    """
     if not isinstance(animation, Animation):
         raise TypeError("encode() takes an Animation (see spectramesh.io.read)")
     X, F = animation.vertices, animation.faces
+    conn = None
+    if any_face_order:
+        conn, F = encode_connectivity_any_order(F, animation.n_vertices)
+        F = np.asarray(F, dtype=np.int64)
     # Code positions relative to the reference frame's centroid: rigid motions then rotate
     # about the mesh, and a rotation's quantisation error stays a fraction of its size
     # however far from the coordinate origin the mesh sits.
@@ -364,7 +374,7 @@ def prepare(animation: Animation) -> Prepared:
     lo, hi = X.min(axis=(0, 1)), X.max(axis=(0, 1))
     diag = float(np.linalg.norm(hi - lo)) or 1.0
     R, t = rigid_alignment(X, X[0])
-    return Prepared(animation, X, F, origin, diag, R, t)
+    return Prepared(animation, X, F, origin, diag, R, t, _conn=conn)
 
 
 def fixed_plan(prep: Prepared, p: EncodeParams) -> Plan:
@@ -420,7 +430,7 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
     t_start = time.perf_counter()
     p = EncodeParams(**params)
     p.check()
-    prep = prepare(animation)
+    prep = prepare(animation, any_face_order=bool(p.any_face_order))
     report: dict = {}
     if p.targets or not (p.fixed or p.tool != "auto"):
         from .ratecontrol import choose_plan

@@ -148,6 +148,10 @@ class EncodeParams:
     target_kg, target_bpvf, target_lr : float or None
         Rate-control targets: the largest KG error (%), the largest size (bits per vertex
         per frame, whole file) or the largest local-rigidity error LR (1-ring).
+    any_face_order : bool
+        Code the faces in the connectivity coder's own order (each face may come back
+        cyclically rotated, never flipped; the vertex order stays exact): 2-4x smaller
+        connectivity. Off by default: the decoded faces are then the caller's exactly.
     """
 
     clusters: int | None = None
@@ -170,6 +174,7 @@ class EncodeParams:
     target_kg: float | None = None
     target_bpvf: float | None = None
     target_lr: float | None = None
+    any_face_order: bool = False
 
     @property
     def targets(self) -> dict:
