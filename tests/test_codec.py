@@ -258,6 +258,17 @@ def test_frozen_v1_stream_keeps_decoding():
     assert metrics.kg_error(original.vertices, out.vertices) < 2.0
 
 
+@pytest.mark.parametrize("stem", ["v1_1_vertex_anyorder", "v1_1_spectral", "v1_1_auto"])
+def test_frozen_v1_1_streams_keep_decoding(stem):
+    data = (FIXTURES / f"{stem}.smsh").read_bytes()
+    assert data[6:8] == b"\x01\x01"
+    expected = np.load(FIXTURES / f"{stem}_decoded.npz")
+    out = spectramesh.decode(data)
+    assert np.array_equal(out.faces, expected["faces"])
+    assert np.abs(out.vertices - expected["vertices"]).max() <= 1e-6 * _diag(out.vertices)
+    assert metrics.kg_error(frozen_animation().vertices, out.vertices) < 3.0
+
+
 def test_parallel_encode_and_decode_match_serial(bumpy):
     serial = spectramesh.encode(bumpy, clusters=3, bases=40, workers=1)
     parallel = spectramesh.encode(bumpy, clusters=3, bases=40, workers=2)
