@@ -154,6 +154,10 @@ class EncodeParams:
         full-resolution key-frames. None: automatic (above
         :data:`~spectramesh.codec.ghost.AUTO_GHOST_VERTICES` vertices); True: the default
         size; False or 0: never.
+    any_face_order : bool
+        Code the faces in the connectivity coder's own order (each face may come back
+        cyclically rotated, never flipped; the vertex order stays exact): 2-4x smaller
+        connectivity. Off by default: the decoded faces are then the caller's exactly.
     """
 
     clusters: int | None = None
@@ -177,6 +181,7 @@ class EncodeParams:
     target_bpvf: float | None = None
     target_lr: float | None = None
     ghost: int | bool | None = None
+    any_face_order: bool = False
 
     @property
     def targets(self) -> dict:
