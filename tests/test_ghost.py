@@ -309,3 +309,18 @@ def test_cli_decode_writes_point_caches_frame_by_frame(tmp_path, refined, stream
     assert main(["-q", "decode", str(src), "-o", str(part), "--frames", "3:7"]) == 0
     assert io.read(part, faces=refined.faces).n_frames == 4
     assert main(["-q", "decode", str(src), "-o", str(part)]) != 0  # exists: not clobbered
+
+
+def test_ghost_with_any_face_order_codes_the_same_faces(refined):
+    stats: dict = {}
+    data = spectramesh.encode(refined, ghost=400, tool="vertex", pca_step=5e-4,
+                              any_face_order=True, stats=stats, workers=1)
+    out = spectramesh.decode(data, workers=1)
+    canon = lambda F: sorted(tuple(np.roll(t, -int(np.argmin(t)))) for t in F)
+    assert canon(out.faces) == canon(refined.faces)
+    kg = metrics.kg_error(refined.vertices, out.vertices)
+    assert abs(kg - stats["reached"]["kg"]) < 1e-9 * max(kg, 1)
+    info = spectramesh.codec.stream_info(data)
+    assert info["sections"]["CONNECTIVITY"]["bytes"] < 0.9 * spectramesh.codec.stream_info(
+        spectramesh.encode(refined, ghost=400, tool="vertex", pca_step=5e-4, workers=1)
+    )["sections"]["CONNECTIVITY"]["bytes"]

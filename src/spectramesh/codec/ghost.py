@@ -42,7 +42,11 @@ from threadpoolctl import threadpool_limits
 from ..animation import Animation
 from ..bitstream import ByteReader, ByteWriter, SectionTag, read_container, write_container
 from ..coding import entropy
-from ..coding.connectivity import decode_connectivity, encode_connectivity
+from ..coding.connectivity import (
+    decode_connectivity,
+    encode_connectivity,
+    encode_connectivity_any_order,
+)
 from ..coding.keyframes import decode_keyframes, dequantize, encode_keyframes, quantization_grid
 from ..errors import CorruptStreamError, FormatError, SpectrameshError, UsageError
 from ..geometry.prolongation import ghost_correspondence
@@ -608,8 +612,22 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
     p.check()
     X, F = animation.vertices, animation.faces
     n_frames, n = X.shape[:2]
+    pool = conn_job = None
+    if p.any_face_order:
+        # the faces in the coder's order: everything after works on the decoder's faces
+        conn, F = encode_connectivity_any_order(F, n)
+        F = np.asarray(F, dtype=np.int64)
+    else:
+        # The full connectivity in the caller's exact face order (the slowest coder on
+        # big meshes) is coded by another process meanwhile.
+        conn = None
+        pool, conn_job = _background(encode_connectivity, F, n)
     dec = qem_decimation(X[0], F, int(n_ghost))
-    kept, Fg = dec.kept, dec.faces
+    kept = dec.kept
+    # The ghost's faces are ours to order: the coder's own order (smaller), as the inner
+    # stream's decoder will return them (the coder keeps an order it made).
+    _, Fg = encode_connectivity_any_order(dec.faces, kept.size)
+    Fg = np.asarray(Fg, dtype=np.int64)
     G = dec.ghost_frames(X)
     ghost_anim = Animation(G, Fg, times=animation.times, fps=animation.fps,
                            name=animation.name)
@@ -621,9 +639,6 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
     D = detail_frames.size
     lowest = MIN_DETAIL_BITS if p.keyframe_bits is None else int(p.keyframe_bits)
     bits = detail_bits(X[detail_frames], F, lowest)
-    # The full connectivity (exact face order: the slowest coder on big meshes) is coded
-    # by another process meanwhile.
-    pool, conn_job = _background(encode_connectivity, F, n)
     key_bytes, keys = encode_keyframes(X[detail_frames], F, bits=bits)
     rec = _Reconstruction(keys, F, kept, Fg, reimpose, detail_frames, labels)
     t_setup = time.perf_counter() - t0
@@ -676,13 +691,16 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
         inner_params.pop(k, None)
     if kind is not None:
         inner_params.update(inner_target(1.0))
+    inner_params["any_face_order"] = True
     attempts = []
-    conn = None
     for _attempt in range(2):
         inner_stats: dict = {}
         inner = encode(ghost_anim, stats=inner_stats, workers=workers, progress=progress,
                        ghost=False, **inner_params)
-        G_hat = decode(inner, workers=workers).vertices
+        back = decode(inner, workers=workers)
+        if not np.array_equal(back.faces, Fg):  # (the coder keeps its own order: a guard)
+            raise RuntimeError("the inner stream's faces came back in another order")
+        G_hat = back.vertices
         lr = None
         if kind == "lr":
             from ..metrics import lr_error
