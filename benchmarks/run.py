@@ -298,14 +298,19 @@ import json, resource, sys, time
 from spectramesh import codec, io
 anim = io.read(sys.argv[1])
 params = json.loads(sys.argv[3])
-t0 = time.perf_counter(); stats = {}
+def cpu():
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+t0, c0 = time.perf_counter(), cpu(); stats = {}
 data = codec.encode(anim, stats=stats, **params)
-t_enc = time.perf_counter() - t0
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+t_enc, c_enc = time.perf_counter() - t0, cpu() - c0
+peak = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024.0
 open(sys.argv[2], "wb").write(data)
 from spectramesh.cli_codec import plan_text
 gh = stats.get("ghost")
-print("RESULT " + json.dumps({"encode_s": t_enc, "encode_peak_mb": peak, "bytes": len(data),
+print("RESULT " + json.dumps({"encode_s": t_enc, "encode_cpu_s": c_enc,
+      "encode_peak_mb": peak, "bytes": len(data),
       "plan": plan_text(stats), "ghost": gh, "target_met": stats.get("target_met")},
       default=str))
 """
@@ -315,14 +320,18 @@ import json, os, resource, sys, time
 from spectramesh import codec, io
 from spectramesh.cli import evaluate
 data = open(sys.argv[1], "rb").read()
-t0 = time.perf_counter()
+def cpu():
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+t0, c0 = time.perf_counter(), cpu()
 dec = codec.decode(data)
-t_dec = time.perf_counter() - t0
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+t_dec, c_dec = time.perf_counter() - t0, cpu() - c0
+peak = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024.0
 info = codec.stream_info(data)
 anim = io.read(sys.argv[2])
 res = evaluate(anim, dec, stream_bytes=len(data))
-res.update(decode_s=t_dec, decode_peak_mb=peak,
+res.update(decode_s=t_dec, decode_cpu_s=c_dec, decode_peak_mb=peak,
            bpvf_without_connectivity=info["bpvf_without_connectivity"],
            sections={k: v["bpvf"] for k, v in info["sections"].items()},
            load=os.getloadavg()[0])
@@ -352,9 +361,13 @@ t0 = time.perf_counter(); stats = {}
 data = codec.encode(anim, clusters=J, bases=K, stats=stats)
 t_enc = time.perf_counter() - t0
 load = os.getloadavg()[0]
-t0 = time.perf_counter()
+def cpu():
+    import resource
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+t0, c0 = time.perf_counter(), cpu()
 dec = codec.decode(data)
-t_dec = time.perf_counter() - t0
+t_dec, c_dec = time.perf_counter() - t0, cpu() - c0
 if route == "twolevel":
     # the bits a stream would need to send the ghosts (gaps and ghost connectivity)
     from spectramesh.coding import entropy
@@ -366,7 +379,8 @@ if route == "twolevel":
         gaps = np.diff(np.concatenate([[-1], d.kept])) - 1
         extra += len(entropy.encode_ints(gaps)) + len(encode_connectivity(d.faces, d.n_ghost))
 res = evaluate(anim, dec, stream_bytes=len(data))
-res.update(route=route, encode_s=t_enc, decode_s=t_dec, ghost_record_bytes=extra,
+res.update(route=route, encode_s=t_enc, decode_s=t_dec, decode_cpu_s=c_dec,
+           ghost_record_bytes=extra,
            load=0.5 * (load + os.getloadavg()[0]))
 print("RESULT " + json.dumps(res))
 """
@@ -390,7 +404,7 @@ def run_basis_routes() -> list[dict]:
 
 def basis_table(rows: list[dict]) -> list[str]:
     lines = ["| sequence | J × K | basis | bpvf | KG % | LR | encode s | decode s | ms/frame | "
-             "+ghost record bpvf | load |", "|---" * 11 + "|"]
+             "decode CPU s | +ghost record bpvf | load |", "|---" * 12 + "|"]
     base = {r["sequence"]: r for r in rows if r["route"] == "exact"}
     for r in rows:
         extra = 8.0 * r["ghost_record_bytes"] / (r["frames"] * r["vertices"])
@@ -399,12 +413,13 @@ def basis_table(rows: list[dict]) -> list[str]:
         if b is not None and r is not b:
             rel = (f" ({100 * (r['bpvf'] / b['bpvf'] - 1):+.1f} % bpvf, "
                    f"{100 * (r['kg'] / b['kg'] - 1):+.1f} % KG, "
-                   f"{100 * (r['decode_s'] / b['decode_s'] - 1):+.0f} % decode time)")
+                   f"{100 * (r['decode_cpu_s'] / b['decode_cpu_s'] - 1):+.0f} % decode "
+                   "CPU time)")
         lines.append(
             f"| {r['sequence']} | {r['clusters']} × {r['bases']} | {r['route']}{rel} | "
             f"{r['bpvf']:.4f} | {r['kg']:.4f} | {r['lr']:.4g} | {r['encode_s']:.1f} | "
             f"{r['decode_s']:.1f} | {1000 * r['decode_s'] / r['frames']:.0f} | "
-            f"{extra:.4f} | {r['load']:.1f} |")
+            f"{r['decode_cpu_s']:.1f} | {extra:.4f} | {r['load']:.1f} |")
     return lines
 
 
@@ -452,8 +467,8 @@ def run_big(only=None) -> list[dict]:
 
 def big_table(rows: list[dict]) -> list[str]:
     lines = ["| run | frames × V | plan | bpvf (all) | bpvf w/o conn. | KG % | LR | LR_rel % | "
-             "encode s | decode s | ms/frame | encode peak MB | decode peak MB | load |",
-             "|---" * 14 + "|"]
+             "encode s (CPU) | decode s (CPU) | ms/frame | encode peak MB | decode peak MB | "
+             "load |", "|---" * 14 + "|"]
     for r in rows:
         if r.get("skipped"):
             lines.append(f"| {r['label']} | skipped: data absent |" + " |" * 12)
@@ -461,13 +476,19 @@ def big_table(rows: list[dict]) -> list[str]:
         lines.append(
             f"| {r['label']} | {r['frames']} × {r['vertices']} | {r['plan']} | "
             f"{r['bpvf']:.3f} | {r['bpvf_without_connectivity']:.3f} | {r['kg']:.3f} | "
-            f"{r['lr']:.4g} | {r['lr_rel']:.3f} | {r['encode_s']:.0f} | {r['decode_s']:.0f} | "
+            f"{r['lr']:.4g} | {r['lr_rel']:.3f} | {r['encode_s']:.0f} ({_cpu(r, 'encode')}) | "
+            f"{r['decode_s']:.0f} ({_cpu(r, 'decode')}) | "
             f"{1000 * r['decode_s'] / r['frames']:.0f} | {r['encode_peak_mb']:.0f} | "
             f"{r['decode_peak_mb']:.0f} | {r['load']:.1f} |")
     lines.append("")
     for r in rows:
         lines.append(f"- **{r['label']}**: {r['note']}.")
     return lines
+
+
+def _cpu(r: dict, what: str) -> str:
+    v = r.get(f"{what}_cpu_s")
+    return "—" if v is None else f"{v:.0f}"
 
 
 def big_budget(rows: list[dict]) -> list[str]:
@@ -675,8 +696,10 @@ def main(argv=None) -> int:
             "",
             "Inputs made by `spectramesh.datasets.refine(horse_gallop, levels, 1.0)` (Loop "
             "subdivision plus detail carried in the triangles' frames). Encode and decode "
-            "each run in a fresh process: times are wall clock, peak memory is that "
-            "process's maximum resident set (the encoder's includes reading the input). "
+            "each run in a fresh process: times are wall clock (CPU seconds of the process "
+            "and its workers in brackets: the load of other jobs inflates wall clock, CPU "
+            "time much less); peak memory is that process's maximum resident set plus its "
+            "largest worker's (the encoder's includes reading the input). "
             "*load* is the machine's load average during the run (other jobs share it). "
             "The plan column is the encoder's summary line. See docs/big-meshes.md.",
             "",
