@@ -231,7 +231,7 @@ def test_ghost_choice_is_automatic_above_the_threshold(coarse):
     assert ghost_mod.ghost_target(None, ghost_mod.AUTO_GHOST_VERTICES + 1) == \
         ghost_mod.DEFAULT_GHOST_VERTICES
     assert ghost_mod.ghost_target(True, 10 ** 6) == ghost_mod.DEFAULT_GHOST_VERTICES
-    assert ghost_mod.ghost_target(True, 1000) == 0  # the default ghost would not shrink it
+    assert ghost_mod.ghost_target(True, 1000) == 250  # a quarter of a small mesh
     assert ghost_mod.ghost_target(False, 10 ** 6) == 0
     assert ghost_mod.ghost_target(0, 10 ** 6) == 0
     with pytest.raises(UsageError):

@@ -112,7 +112,8 @@ def register(sub) -> None:
                    help="growth of the step with frequency band (default 0)")
     g.add_argument("--ghost", type=int, nargs="?", const=-1, metavar="N",
                    help="multi-resolution scheme: code a decimated ghost of about N "
-                   "vertices (default 10000) and restore the detail from full-resolution "
+                   "vertices (default 10000, a quarter of smaller meshes) and restore the "
+                   "detail from full-resolution "
                    "key-frames; automatic above 60000 vertices")
     g.add_argument("--no-ghost", dest="ghost", action="store_const", const=0,
                    help="never use the multi-resolution scheme")

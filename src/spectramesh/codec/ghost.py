@@ -94,13 +94,18 @@ def ghost_target(ghost, n_vertices: int) -> int:
     (0: no ghost).
 
     ``None``: automatic (:data:`DEFAULT_GHOST_VERTICES` above
-    :data:`AUTO_GHOST_VERTICES` vertices); ``True``: the default count; ``False`` or 0:
-    never; an int: that count.
+    :data:`AUTO_GHOST_VERTICES` vertices); ``True``: the default count (a quarter of the
+    vertices on meshes below four times it); ``False`` or 0: never; an int: that count
+    (at most :data:`MAX_GHOST_FRACTION` of the vertices).
     """
     if ghost is None:
         return DEFAULT_GHOST_VERTICES if n_vertices > AUTO_GHOST_VERTICES else 0
     if ghost is True:
-        g = DEFAULT_GHOST_VERTICES
+        # asked for: the default size, or a quarter of a mesh smaller than four times it
+        g = min(DEFAULT_GHOST_VERTICES, n_vertices // 4)
+        if g < 16:
+            raise UsageError(f"a mesh of {n_vertices} vertices is too small for a ghost")
+        return g
     elif ghost is False:
         return 0
     else:
@@ -112,8 +117,6 @@ def ghost_target(ghost, n_vertices: int) -> int:
         if g < 16:
             raise UsageError(f"a ghost of {g} vertices is too small (at least 16)")
     if g > MAX_GHOST_FRACTION * n_vertices:
-        if ghost is True:
-            return 0  # the default ghost would not be smaller than the mesh: code it whole
         raise UsageError(f"a ghost of {g} vertices saves nothing on {n_vertices} vertices "
                          f"(at most {int(MAX_GHOST_FRACTION * 100)} %)")
     return g
