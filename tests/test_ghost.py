@@ -324,3 +324,18 @@ def test_ghost_with_any_face_order_codes_the_same_faces(refined):
     assert info["sections"]["CONNECTIVITY"]["bytes"] < 0.9 * spectramesh.codec.stream_info(
         spectramesh.encode(refined, ghost=400, tool="vertex", pca_step=5e-4, workers=1)
     )["sections"]["CONNECTIVITY"]["bytes"]
+
+
+def test_ghost_stream_declaring_a_huge_mesh_is_refused_before_allocating(stream):
+    from spectramesh.bitstream import SectionTag, read_container, write_container
+    from spectramesh.codec.params import read_params, write_params
+
+    _, sections = read_container(stream)
+    p = read_params(next(mv for t, mv in sections if t == SectionTag.PARAMS))
+    from dataclasses import replace
+
+    huge = replace(p, n_vertices=1 << 25, n_frames=100)
+    out = [(t, write_params(huge) if t == SectionTag.PARAMS else bytes(mv))
+           for t, mv in sections]
+    with pytest.raises(FormatError, match="expansion limit"):
+        spectramesh.decode(write_container(None, out), workers=1)

@@ -53,7 +53,15 @@ from ..geometry.prolongation import ghost_correspondence
 from ..geometry.simplify import qem_decimation
 from ..transfer.detail import DetailTransfer
 from .parallel import run_tasks
-from .params import MAX_CLUSTERS, EncodeParams, StreamParams, read_params, write_params
+from .params import (
+    MAX_CLUSTERS,
+    MAX_ELEMENTS_PER_BYTE,
+    MAX_VERTEX_FRAMES_PER_BYTE,
+    EncodeParams,
+    StreamParams,
+    read_params,
+    write_params,
+)
 
 __all__ = ["AUTO_GHOST_VERTICES", "DEFAULT_GHOST_VERTICES", "GhostFlags", "GhostStream",
            "decode_ghost", "decode_ghost_frames", "encode_ghost", "ghost_stream_info",
@@ -276,9 +284,21 @@ class GhostDecoder:
         mv, off = by_tag[SectionTag.PARAMS][0]
         self.params: StreamParams = read_params(mv, off)
         p = self.params
+        # the decoder limits of any stream (docs/format.md), before anything is allocated
+        if p.n_frames * p.n_vertices > MAX_VERTEX_FRAMES_PER_BYTE * len(memoryview(data)):
+            raise CorruptStreamError(
+                f"{p.n_frames} frames of {p.n_vertices} vertices from {len(data)} bytes "
+                f"exceed the expansion limit of {MAX_VERTEX_FRAMES_PER_BYTE} vertex-frames "
+                "per byte", section="PARAMS")
         mv, off = by_tag[SectionTag.GHOST][0]
         self.ghost = read_ghost(mv, p.n_frames, p.n_vertices, off)
         g = self.ghost
+        mesh = len(by_tag[SectionTag.CONNECTIVITY][0][0]) + len(g.keyframes)
+        if p.n_vertices + p.n_faces > MAX_ELEMENTS_PER_BYTE * mesh:
+            raise CorruptStreamError(
+                f"{p.n_vertices} vertices and {p.n_faces} faces from {mesh} bytes of "
+                "connectivity and detail key-frames exceed the expansion limit",
+                section="GHOST", offset=off)
         try:
             self.inner = ParsedStream(g.inner)
         except FormatError as exc:
