@@ -334,7 +334,9 @@ def test_ghost_stream_declaring_a_huge_mesh_is_refused_before_allocating(stream)
     p = read_params(next(mv for t, mv in sections if t == SectionTag.PARAMS))
     from dataclasses import replace
 
-    huge = replace(p, n_vertices=1 << 25, n_frames=100)
+    # below the output limit (frames x vertices x 3 <= 2**32), above what the bytes justify
+    huge = replace(p, n_vertices=1 << 24, n_frames=60)
+    assert 60 * (1 << 24) > (1 << 16) * len(stream)
     out = [(t, write_params(huge) if t == SectionTag.PARAMS else bytes(mv))
            for t, mv in sections]
     with pytest.raises(FormatError, match="expansion limit"):
