@@ -273,6 +273,10 @@ BIG_RUNS = [
     ("horse ×2, auto", "horse_gallop/horse_gallop.npz", 2, {"target_kg": 1.0},
      "issue 10 target: refine(horse_gallop, 2, 1.0), KG ≤ 1 %; the ghost is chosen by "
      "itself"),
+    ("horse ×2, full resolution (vertex tool)", "horse_gallop/horse_gallop.npz", 2,
+     {"target_kg": 1.0, "ghost": False, "tool": "vertex"},
+     "refined twice, no ghost: rate control restricted to the vertex-domain trajectory PCA "
+     "(no basis to compute), the tool it chose for the ghost"),
     ("horse ×1, ghost", "horse_gallop/horse_gallop.npz", 1, {"target_kg": 1.0, "ghost": True},
      "refined once, ghost of 10000 vertices"),
     ("horse ×1, full resolution", "horse_gallop/horse_gallop.npz", 1,
