@@ -79,10 +79,11 @@ MAX_GHOST_FRACTION = 0.5
 GHOST_LAYOUT = 0
 #: Detail key-frames at most (each is a full-resolution key-frame).
 MAX_DETAILS = 256
-#: Fraction of the triangles that full-resolution key-frame quantisation may flatten.
-MAX_FLATTENED = 1e-3
+#: Share of the KG target that the detail key-frames' quantisation may take (their
+#: errors add in quadrature: 0.35 is 12 % of the squared budget).
+DETAIL_SHARE = 0.35
 #: Fewest bits of a full-resolution key-frame.
-MIN_DETAIL_BITS = 10
+MIN_DETAIL_BITS = 6
 #: Most frames per detail key-frame before another one is added by default.
 FRAMES_PER_DETAIL = 64
 
@@ -241,14 +242,15 @@ def is_ghost_stream(data) -> bool:
 # --------------------------------------------------------------------------- decoder
 
 
-def _detail_state(K, faces, kept, ghost_faces, reimpose: bool) -> DetailTransfer:
+def _detail_state(K, faces, kept, ghost_faces, reimpose: bool, rest) -> DetailTransfer:
+    """The transfer of detail key-frame ``K``; ``rest``: the decoded ghost of its frame."""
     corr = ghost_correspondence(K, faces, kept, ghost_faces)
-    return DetailTransfer(K, faces, kept, ghost_faces, corr, reimpose=reimpose)
+    return DetailTransfer(K, faces, kept, ghost_faces, corr, reimpose=reimpose, rest=rest)
 
 
-def _transfer_task(K, faces, kept, ghost_faces, reimpose: bool, G) -> np.ndarray:
+def _transfer_task(K, faces, kept, ghost_faces, reimpose: bool, rest, G) -> np.ndarray:
     """One detail key-frame's frames (a worker task)."""
-    return _detail_state(K, faces, kept, ghost_faces, reimpose).transfer(G)
+    return _detail_state(K, faces, kept, ghost_faces, reimpose, rest).transfer(G)
 
 
 class GhostDecoder:
@@ -357,10 +359,11 @@ class GhostDecoder:
     def reimpose(self) -> bool:
         return bool(self.ghost.flags & GhostFlags.REIMPOSE)
 
-    def state(self, d: int) -> DetailTransfer:
-        """The detail transfer of detail key-frame ``d`` (factored: seconds)."""
+    def state(self, d: int, rest: np.ndarray) -> DetailTransfer:
+        """The detail transfer of detail key-frame ``d`` (factored: seconds); ``rest``: the
+        decoded ghost of frame ``details[d]``."""
         return _detail_state(self.keys[d], self.faces, self.ghost.kept, self.ghost_faces,
-                             self.reimpose)
+                             self.reimpose, rest)
 
 
 def _guard(fn, *args, where=("GHOST", None)):
@@ -384,16 +387,19 @@ def decode_ghost(data, *, frames=None, progress=False, workers: int | None = Non
     if sel.size == 0:
         raise UsageError("no frame selected")
     want = np.unique(sel)
+    # the detail key-frames' own ghost frames are the transfers' rest poses
+    need = np.unique(np.concatenate([want, g.details]))
     # the full faces decode in another process while this one decodes the ghost
     mv, _ = dec._conn
     pool, job = _background(_faces_task, bytes(mv), p.n_vertices, p.n_faces)
     try:
-        inner = decode(bytes(g.inner), frames=want, progress=progress, workers=workers)
+        inner = decode(bytes(g.inner), frames=need, progress=progress, workers=workers)
     finally:
         faces = _finish(pool, job)
     dec.faces = faces
     dec.ghost_faces = inner.faces
-    G = inner.vertices  # (len(want), g, 3), world positions
+    G_all = inner.vertices  # (len(need), g, 3), world positions
+    G = G_all[np.searchsorted(need, want)]
     out = np.empty((want.size, p.n_vertices, 3))
     tasks, slots = [], []
     for d in range(g.details.size):
@@ -403,7 +409,8 @@ def decode_ghost(data, *, frames=None, progress=False, workers: int | None = Non
         coded = mine[want[mine] != g.details[d]]
         out[mine[want[mine] == g.details[d]]] = dec.keys[d]  # the detail key-frame itself
         if coded.size:
-            tasks.append((dec.keys[d], dec.faces, g.kept, dec.ghost_faces, dec.reimpose,
+            rest = G_all[np.searchsorted(need, g.details[d])]
+            tasks.append((dec.keys[d], dec.faces, g.kept, dec.ghost_faces, dec.reimpose, rest,
                           G[coded]))
             slots.append(coded)
     results = run_tasks(_guarded_transfer, tasks, workers)
@@ -430,7 +437,7 @@ def decode_ghost_frames(data, frames=None, *, max_states: int = 1
     """Yield decoded frames of a ghost stream one at a time (see
     :func:`spectramesh.codec.decode_frames`): memory holds ``max_states`` detail
     transfers and the inner decoder's states, not the animation."""
-    from .decoder import _frame_selection, decode_frames
+    from .decoder import _frame_selection, decode, decode_frames
 
     dec = _guard(GhostDecoder, data)
     p, g = dec.params, dec.ghost
@@ -447,7 +454,8 @@ def decode_ghost_frames(data, frames=None, *, max_states: int = 1
         else:
             while len(states) >= max_states:
                 states.popitem(last=False)
-            states[d] = _guard(dec.state, d)
+            rest = decode(bytes(g.inner), frames=[int(g.details[d])], workers=1).vertices[0]
+            states[d] = _guard(dec.state, d, rest)
         X = _guard(states[d].transfer, Gf)
         if not np.isfinite(X).all():
             raise CorruptStreamError("the stream decodes to non-finite positions",
@@ -509,29 +517,25 @@ def _kg_denominator(X: np.ndarray) -> float:
     return float(np.sqrt(sum(float(((x - x.mean(axis=0)) ** 2).sum()) for x in X))) or 1.0
 
 
-def detail_bits(K: np.ndarray, F: np.ndarray, lowest: int) -> int:
-    """Key-frame bits for full-resolution key-frames: at least ``lowest``, and enough
-    that quantisation flattens few triangles. A triangle whose area falls below a quarter
-    of its own loses its weight in the transfer's Poisson solve, and a vertex left on such
-    triangles only drifts (horse_gallop refined once, exact ghost: 10 bits flatten 4.1 %
-    of the triangles and give KG 23 %, 11 bits 1.0 % and 4.3 %, 12 bits 0.28 % and
-    0.373 %, 13 bits 0.05 % and 0.363 %; refined twice: 12 bits 0.90 % and 4.5 %, 13 bits
-    0.18 % and 0.72 %): at most :data:`MAX_FLATTENED` of them."""
+def detail_bits(K: np.ndarray, F: np.ndarray, target_kg: float, denom: float, n_frames: int,
+                lowest: int = 6) -> int:
+    """Bits of the full-resolution key-frames for a KG target: the fewest (at least
+    ``lowest``) whose quantisation error, carried into every frame by the transfer, is at
+    most :data:`DETAIL_SHARE` of the target (``denom``: the animation's KG denominator).
+
+    The transfer carries the key-frame's own error into the frames it makes (horse_gallop
+    refined once, exact ghost of 3000 vertices, KG: 8 bits 0.874 %, 9 bits 0.532 %,
+    10 bits 0.403 %, 11 bits 0.374 %, 12 bits 0.372 %; the key-frames' own 0.567, 0.283,
+    0.141, 0.071, 0.035 %), so their errors add in quadrature with the rest.
+    """
     K = np.asarray(K, dtype=np.float64)
     if K.ndim == 2:
         K = K[None]
-
-    def areas(V):
-        return np.linalg.norm(np.cross(V[:, F[:, 1]] - V[:, F[:, 0]],
-                                       V[:, F[:, 2]] - V[:, F[:, 0]]), axis=-1)
-
-    a0 = areas(K)
-    ok0 = a0 > 0
     for bits in range(int(lowest), 25):
         origin, step = quantization_grid(K, bits)
-        q = np.rint((K - origin) / step)
-        a = areas(dequantize(q, origin, step))
-        if (ok0 & (a < 0.25 * a0)).sum() <= MAX_FLATTENED * ok0.sum():
+        Kq = dequantize(np.rint((K - origin) / step), origin, step)
+        err2 = float(((Kq - K) ** 2).sum()) / K.shape[0]  # per key-frame
+        if 100.0 * np.sqrt(err2 * n_frames) / denom <= DETAIL_SHARE * target_kg:
             return bits
     return 24
 
@@ -558,10 +562,15 @@ class _Reconstruction:
     """The decoder's full-resolution frames from ghost frames, on the encoder's side: one
     detail transfer per detail key-frame, factored once for every use."""
 
-    def __init__(self, keys, F, kept, Fg, reimpose: bool, details, labels):
+    def __init__(self, keys, F, kept, Fg, reimpose: bool, details, labels, G):
         self.keys, self.details, self.labels = keys, details, labels
-        self.states = [_detail_state(keys[d], F, kept, Fg, reimpose)
+        self.states = [_detail_state(keys[d], F, kept, Fg, reimpose, G[details[d]])
                        for d in range(details.size)]
+
+    def set_ghost(self, G: np.ndarray) -> None:
+        """Take the rest poses from ghost frames ``G`` (the decoded ones, as the decoder)."""
+        for d, st in enumerate(self.states):
+            st.set_rest(G[self.details[d]])
 
     def coded(self, d: int, limit: int | None = None) -> np.ndarray:
         """Frames of detail key-frame ``d`` that the transfer makes (``limit``: at most
@@ -660,25 +669,27 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
         raise UsageError(f"details must be in 1..{MAX_DETAILS}, got {details}")
     detail_frames, labels = _detail_clusters(G, D)
     D = detail_frames.size
-    lowest = MIN_DETAIL_BITS if p.keyframe_bits is None else int(p.keyframe_bits)
-    bits = detail_bits(X[detail_frames], F, lowest)
-    key_bytes, keys = encode_keyframes(X[detail_frames], F, bits=bits)
-    rec = _Reconstruction(keys, F, kept, Fg, reimpose, detail_frames, labels)
-    t_setup = time.perf_counter() - t0
-
-    # The transfer's own floor: exact ghost frames, the decoded detail key-frames.
-    denom = _kg_denominator(X)
-    t = time.perf_counter()
-    floor = 100.0 * np.sqrt(rec.error2(X, G, FLOOR_FRAMES)) / denom
-    t_floor = time.perf_counter() - t
+    from .params import DEFAULT_TARGET_KG
 
     targets = p.targets
     inner_params = dict(params)
     kind = target = None
     if targets or not (p.fixed or p.tool != "auto"):
-        from .params import DEFAULT_TARGET_KG
-
         (kind, target), = (targets or {"kg": DEFAULT_TARGET_KG}).items()
+    denom = _kg_denominator(X)
+    if p.keyframe_bits is not None:
+        bits = int(p.keyframe_bits)
+    else:  # for the KG asked for (else the default one)
+        bits = detail_bits(X[detail_frames], F, target if kind == "kg" else DEFAULT_TARGET_KG,
+                           denom, n_frames, MIN_DETAIL_BITS)
+    key_bytes, keys = encode_keyframes(X[detail_frames], F, bits=bits)
+    rec = _Reconstruction(keys, F, kept, Fg, reimpose, detail_frames, labels, G)
+    t_setup = time.perf_counter() - t0
+
+    # The transfer's own floor: exact ghost frames, the decoded detail key-frames.
+    t = time.perf_counter()
+    floor = 100.0 * np.sqrt(rec.error2(X, G, FLOOR_FRAMES)) / denom
+    t_floor = time.perf_counter() - t
     # the full mesh's part of the stream (the connectivity: about 14 bits a vertex)
     overhead = 14 * n // 8 + len(key_bytes) + 64 + 4 * kept.size // 8
     fv_full = n_frames * n
@@ -724,6 +735,7 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
         if not np.array_equal(back.faces, Fg):  # (the coder keeps its own order: a guard)
             raise RuntimeError("the inner stream's faces came back in another order")
         G_hat = back.vertices
+        rec.set_ghost(G_hat)
         lr = None
         if kind == "lr":
             from ..metrics import lr_error

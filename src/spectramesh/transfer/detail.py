@@ -1,8 +1,8 @@
 """Full-resolution detail carried onto ghost poses (the decoder of Chen et al. 3.3, Fig. 8).
 
 Sumner & Popović's deformation transfer between two *different* meshes, with a triangle
-correspondence: the source is the ghost (at rest: the ghost of a full-resolution
-key-frame, ``K[kept]``; deformed: a decoded ghost frame ``G``), the target the full
+correspondence: the source is the ghost (at rest: the decoded ghost of the key-frame's
+frame, or ``K[kept]``; deformed: a decoded ghost frame ``G``), the target the full
 key-frame ``K``, and each full triangle follows the ghost triangle its centroid lies on
 (:func:`~spectramesh.geometry.prolongation.ghost_correspondence`).
 
@@ -18,15 +18,16 @@ The transfer integrates gradients, so far from where it is pinned it drifts; wit
 ``x <- x + P (G - x[kept])`` with the prolongation ``P``, which leaves the detail and makes
 every ghost vertex land on its decoded position (the analogue of re-imposing the
 transmitted low frequencies, :func:`~spectramesh.transfer.reimpose_low_frequencies`).
-Without it each component is translated so that its area-weighted centroid moves as the
-ghost surface's does.
+The Poisson problem fixes the positions only up to a translation per connected part,
+and not at all at a vertex that only triangles flattened by quantisation touch (they
+carry no weight): a weak prior, ``PRIOR`` times the median stiffness, ties each vertex to
+the key-frame moved with the ghost surface, ``x0 = K + P (G - rest)``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from ..errors import InputError
 from ..geometry.gradients import _source_inverses, grad, triangle_frames
@@ -34,7 +35,12 @@ from ..geometry.laplacian import COT_EPS
 from ..geometry.prolongation import Correspondence
 from .cholesky import SPDSolver
 
-__all__ = ["DetailTransfer"]
+__all__ = ["PRIOR", "DetailTransfer"]
+
+#: Weight of the prior ``x0`` relative to the median stiffness per unit mass: far below
+#: every well-connected vertex's own (the detail is the Poisson problem's), far above a
+#: vertex's that only flattened triangles touch.
+PRIOR = 1e-6
 
 
 class DetailTransfer:
@@ -54,6 +60,12 @@ class DetailTransfer:
         From :func:`~spectramesh.geometry.prolongation.ghost_correspondence` on ``K``.
     reimpose : bool
         Put the ghost positions back after the solve (see the module docstring).
+    rest : (g,3) float64, optional
+        The ghost's pose at rest (default ``K[kept]``). The codec passes the *decoded*
+        ghost of the key-frame's own frame: then the transfer is exactly the identity
+        there, and the key-frame's quantisation (which can flatten small ghost
+        triangles, and moves every ghost vertex by up to half a step) does not enter the
+        ghost's deformation gradients.
     rel_eps : float
         Relative Tikhonov weight of the ghost's deformation gradients.
     chunk : int
@@ -61,7 +73,7 @@ class DetailTransfer:
     """
 
     def __init__(self, K, F, kept, ghost_faces, corr: Correspondence, *, reimpose: bool = True,
-                 rel_eps: float = 1e-12, chunk: int = 8) -> None:
+                 rest=None, rel_eps: float = 1e-12, chunk: int = 8) -> None:
         K = np.asarray(K, dtype=np.float64)
         F = np.asarray(F, dtype=np.int64)
         if K.ndim != 2 or K.shape[1] != 3:
@@ -85,30 +97,30 @@ class DetailTransfer:
         self._GtW = (G.T @ sp.diags(np.repeat(tri_w, 3))).tocsr()
         L = (self._GtW @ G).tocsr()
         self._Pt = (G @ K).reshape(m, 3, 3)  # tangent projector of each full triangle
-        keep = tri_w > 0
-        Fk = F[keep]
-        adj = sp.coo_matrix((np.ones(3 * Fk.shape[0]), (Fk.ravel(), Fk[:, [1, 2, 0]].ravel())),
-                            shape=(n, n)).tocsr()
-        n_comp, comp = connected_components(adj, directed=False)
-        pins = np.full(n_comp, n, dtype=np.int64)
-        np.minimum.at(pins, comp, np.arange(n))
-        free = np.ones(n, dtype=bool)
-        free[pins] = False
-        self._free = np.flatnonzero(free)
-        self._solver = SPDSolver(L[self._free][:, self._free])
-        # ghost source at rest: the key-frame's own ghost
-        S = K[self.kept]
-        self._Es, self._Ainv, self._delta = _source_inverses(S, self.Fg, rel_eps)
+        # A weak prior ties every vertex to the key-frame moved with the ghost surface,
+        # x0 = K + P (G - rest): it fixes the translation and holds a vertex that only
+        # flattened (weightless) triangles touch, where the Poisson problem says nothing.
+        mass = np.bincount(F.ravel(), weights=np.repeat(area0 / 3.0, 3), minlength=n)
+        mass = np.maximum(mass, 1e-12 * max(float(mass.mean()), 1e-300))
+        d = L.diagonal()
+        ratio = d[d > 0] / mass[d > 0]
+        self._prior = PRIOR * (float(np.median(ratio)) if ratio.size else 1.0) * mass
+        self._solver = SPDSolver(L + sp.diags(self._prior))
+        self._rel_eps = float(rel_eps)
         self._map = corr.face_triangle
         self._lost = self._map < 0
-        # centroid rule (without reimpose): area-weighted mass of K per component
-        mass = np.bincount(Fk.ravel(), weights=np.repeat(area[keep] / 3.0, 3), minlength=n)
-        cm = np.bincount(comp, weights=mass, minlength=n_comp)
-        wv = np.where(cm[comp] > 0, mass, 1.0)
-        ws = np.bincount(comp, weights=wv, minlength=n_comp)
-        self._comp = comp
-        self._centroid = sp.csr_matrix((wv / ws[comp], (comp, np.arange(n))), shape=(n_comp, n))
-        self._PS0 = corr.P @ S
+        self.set_rest(K[self.kept] if rest is None else rest)
+
+    def set_rest(self, S) -> None:
+        """Make ``S (g,3)`` the ghost's pose at rest (the factor is kept: it depends only
+        on ``K``)."""
+        S = np.asarray(S, dtype=np.float64)
+        if S.shape != (self.kept.size, 3):
+            raise InputError(f"the ghost at rest must have shape ({self.kept.size}, 3), "
+                             f"got {S.shape}")
+        self.rest = S
+        self._Es, self._Ainv, self._delta = _source_inverses(S, self.Fg, self._rel_eps)
+        self._K_minus_PS0 = self.K - self.corr.P @ S
 
     def gradients(self, G: np.ndarray) -> np.ndarray:
         """Deformation gradients ``(frames, t, 3, 3)`` of the ghost from rest to ``G``."""
@@ -141,15 +153,11 @@ class DetailTransfer:
         q = D.transpose(1, 2, 0, 3).reshape(3 * m, 3 * nf)      # rows 3t+a, cols (frame, xyz)
         del D
         b = self._GtW @ q
-        x = np.zeros((n, 3 * nf))
-        x[self._free] = self._solver.solve(b[self._free])
-        X = x.reshape(n, nf, 3).transpose(1, 0, 2)
         P = self.corr.P
+        X0 = np.stack([P @ G[f] for f in range(nf)]) + self._K_minus_PS0  # (nf, n, 3)
+        b += self._prior[:, None] * X0.transpose(1, 0, 2).reshape(n, 3 * nf)
+        X = self._solver.solve(b).reshape(n, nf, 3).transpose(1, 0, 2)
         if self.reimpose:
             for f in range(nf):
                 X[f] += P @ (G[f] - X[f, self.kept])
-        else:
-            for f in range(nf):
-                shift = self._centroid @ (P @ G[f] - self._PS0 - X[f] + self.K)
-                X[f] += shift[self._comp]
         return np.ascontiguousarray(X)
