@@ -341,3 +341,11 @@ def test_ghost_stream_declaring_a_huge_mesh_is_refused_before_allocating(stream)
            for t, mv in sections]
     with pytest.raises(FormatError, match="expansion limit"):
         spectramesh.decode(write_container(None, out), workers=1)
+
+
+def test_report_of_a_ghost_stream(tmp_path, refined, stream):
+    from spectramesh.htmlreport.data import report_data
+
+    data = report_data(refined, stream)
+    assert abs(sum(v.sum() for v in data.bits.values()) - 8 * len(stream)) < 1e-6 * len(stream)
+    assert data.figures["kg"] < 2.0

@@ -188,7 +188,11 @@ def report_data(original: Animation, data: bytes, *, decoded: Animation | None =
         "sted": st.per_frame,
         "rms_bbox": np.sqrt(np.mean(dist * dist, axis=1)) * scale,
     }
-    stream = ParsedStream(data)
+    from ..codec.ghost import GhostDecoder, is_ghost_stream
+
+    # a ghost stream's frames are coded in its inner stream; its full-resolution part
+    # (connectivity, detail key-frames) is spread over all frames with the other overhead
+    stream = GhostDecoder(data).inner if is_ghost_stream(data) else ParsedStream(data)
     return ReportData(
         original=original,
         decoded=decoded,
