@@ -759,7 +759,11 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
         reached = {"kg": kg, "bpvf": 8.0 * len(data) / fv_full}
         if lr is not None:
             reached["lr"] = lr
-        attempts.append((data, inner_stats, reached))
+        attempts.append((data, inner_stats, reached,
+                         {"inner_target": {k: v for k, v in inner_params.items()
+                                           if k.startswith("target_")},
+                          "inner_reached": inner_stats.get("reached"), "reached": reached,
+                          "bytes": len(data)}))
         if kind is None or kind == "bpvf":
             break
         value = reached[kind]
@@ -774,8 +778,8 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
         inner_params.update(inner_target(max(caused / inner_reached, 1e-3)))
     # of the attempts, the smallest that meets the target, else the closest
     ok = [a for a in attempts if kind is None or a[2][kind] <= target]
-    data, inner_stats, reached = (min(ok, key=lambda a: len(a[0])) if ok else
-                                  min(attempts, key=lambda a: a[2][kind]))
+    data, inner_stats, reached, _ = (min(ok, key=lambda a: len(a[0])) if ok else
+                                     min(attempts, key=lambda a: a[2][kind]))
     if stats is not None:
         stats.update({k: v for k, v in inner_stats.items()
                       if k not in ("encode_s", "bytes", "reached", "target_met")})
@@ -789,7 +793,7 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
             "inner_bytes": len(_ghost_payload(data).inner),
             "inner_reached": inner_stats.get("reached"),
             "detail_keyframe_bytes": len(key_bytes), "connectivity_bytes": len(conn),
-            "attempts": len(attempts), "setup_s": t_setup, "floor_s": t_floor,
+            "attempts": [a[3] for a in attempts], "setup_s": t_setup, "floor_s": t_floor,
             "auto": False,
         }
     return data

@@ -73,7 +73,7 @@ class DetailTransfer:
     """
 
     def __init__(self, K, F, kept, ghost_faces, corr: Correspondence, *, reimpose: bool = True,
-                 rest=None, rel_eps: float = 1e-12, chunk: int = 8) -> None:
+                 rest=None, smooth: int = 0, rel_eps: float = 1e-12, chunk: int = 8) -> None:
         K = np.asarray(K, dtype=np.float64)
         F = np.asarray(F, dtype=np.int64)
         if K.ndim != 2 or K.shape[1] != 3:
@@ -107,6 +107,17 @@ class DetailTransfer:
         self._prior = PRIOR * (float(np.median(ratio)) if ratio.size else 1.0) * mass
         self._solver = SPDSolver(L + sp.diags(self._prior))
         self._rel_eps = float(rel_eps)
+        self.smooth = int(smooth)
+        # one averaging pass over each ghost vertex and its ghost neighbours
+        g = self.kept.size
+        Fg = self.Fg
+        A = sp.csr_matrix((np.ones(6 * Fg.shape[0]),
+                           (Fg[:, [0, 1, 2, 1, 2, 0]].ravel(), Fg[:, [1, 2, 0, 0, 1, 2]].ravel())),
+                          shape=(g, g))
+        A.data[:] = 1.0
+        A = A + sp.identity(g, format="csr")
+        A.data[:] = 1.0
+        self._avg = sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A
         self._map = corr.face_triangle
         self._lost = self._map < 0
         self.set_rest(K[self.kept] if rest is None else rest)
@@ -123,7 +134,13 @@ class DetailTransfer:
         self._K_minus_PS0 = self.K - self.corr.P @ S
 
     def gradients(self, G: np.ndarray) -> np.ndarray:
-        """Deformation gradients ``(frames, t, 3, 3)`` of the ghost from rest to ``G``."""
+        """Deformation gradients ``(frames, t, 3, 3)`` of the ghost from rest to ``G``
+        (its displacement smoothed by :attr:`smooth` passes first)."""
+        if self.smooth:
+            D = (np.asarray(G) - self.rest).transpose(1, 0, 2).reshape(self.kept.size, -1)
+            for _ in range(self.smooth):
+                D = self._avg @ D
+            G = self.rest + D.reshape(self.kept.size, -1, 3).transpose(1, 0, 2)
         Ed = triangle_frames(G, self.Fg)
         B = np.matmul(Ed, np.swapaxes(self._Es, -1, -2)) + self._delta * np.eye(3)
         return np.matmul(B, self._Ainv)
