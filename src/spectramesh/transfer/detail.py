@@ -35,8 +35,11 @@ from ..geometry.laplacian import COT_EPS
 from ..geometry.prolongation import Correspondence
 from .cholesky import SPDSolver
 
-__all__ = ["PRIOR", "DetailTransfer"]
+__all__ = ["MIN_QUALITY", "PRIOR", "DetailTransfer"]
 
+#: Ghost triangles whose doubled area is below this fraction of their longest edge squared
+#: at rest (a smallest angle of about 1 degree) give no gradient (see ``set_rest``).
+MIN_QUALITY = 0.02
 #: Weight of the prior ``x0`` relative to the median stiffness per unit mass: far below
 #: every well-connected vertex's own (the detail is the Poisson problem's), far above a
 #: vertex's that only flattened triangles touch.
@@ -94,6 +97,7 @@ class DetailTransfer:
         dbl = 2.0 * area
         s = np.divide(dbl, np.maximum(dbl, COT_EPS * lmax2), out=np.zeros(m), where=dbl > 0)
         tri_w = area * s * s
+        self._G = G
         self._GtW = (G.T @ sp.diags(np.repeat(tri_w, 3))).tocsr()
         L = (self._GtW @ G).tocsr()
         self._Pt = (G @ K).reshape(m, 3, 3)  # tangent projector of each full triangle
@@ -132,6 +136,21 @@ class DetailTransfer:
         self.rest = S
         self._Es, self._Ainv, self._delta = _source_inverses(S, self.Fg, self._rel_eps)
         self._K_minus_PS0 = self.K - self.corr.P @ S
+        # A ghost triangle that is a sliver at rest (coding noise can make one), or that
+        # faces away from the full triangle that follows it, has no gradient to trust:
+        # those full triangles follow the prior x0's gradient instead.
+        a, b, c = (S[self.Fg[:, i]] for i in range(3))
+        ng = np.cross(b - a, c - a)
+        l2 = np.max([((b - a) ** 2).sum(1), ((c - b) ** 2).sum(1), ((a - c) ** 2).sum(1)],
+                    axis=0)
+        quality = np.divide(np.linalg.norm(ng, axis=1), l2, out=np.zeros(len(l2)),
+                            where=l2 > 0)
+        K, F = self.K, self.F
+        nK = np.cross(K[F[:, 1]] - K[F[:, 0]], K[F[:, 2]] - K[F[:, 0]])
+        g = np.maximum(self._map, 0)
+        agree = np.einsum("ij,ij->i", nK, ng[g]) > 0
+        self._bad = self._lost | (quality[g] < MIN_QUALITY) | ~agree
+        self._bad_rows = np.flatnonzero(np.repeat(self._bad, 3))
 
     def gradients(self, G: np.ndarray) -> np.ndarray:
         """Deformation gradients ``(frames, t, 3, 3)`` of the ghost from rest to ``G``
@@ -163,16 +182,16 @@ class DetailTransfer:
         nf, n, m = G.shape[0], self.n, self.F.shape[0]
         Q = self.gradients(G)                                    # (nf, t, 3, 3)
         Qf = Q[:, np.maximum(self._map, 0)]                      # (nf, m, 3, 3)
-        if self._lost.any():
-            Qf[:, self._lost] = np.eye(3)
         D = np.matmul(self._Pt[None], np.swapaxes(Qf, -1, -2))  # (nf, m, 3, 3)
         del Qf
         q = D.transpose(1, 2, 0, 3).reshape(3 * m, 3 * nf)      # rows 3t+a, cols (frame, xyz)
         del D
-        b = self._GtW @ q
         P = self.corr.P
         X0 = np.stack([P @ G[f] for f in range(nf)]) + self._K_minus_PS0  # (nf, n, 3)
-        b += self._prior[:, None] * X0.transpose(1, 0, 2).reshape(n, 3 * nf)
+        X0 = X0.transpose(1, 0, 2).reshape(n, 3 * nf)
+        if self._bad_rows.size:
+            q[self._bad_rows] = self._G[self._bad_rows] @ X0
+        b = self._GtW @ q + self._prior[:, None] * X0
         X = self._solver.solve(b).reshape(n, nf, 3).transpose(1, 0, 2)
         if self.reimpose:
             for f in range(nf):
