@@ -775,7 +775,8 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
             break
         caused = (np.sqrt(max(value ** 2 - floor ** 2, 1e-12)) if kind == "kg"
                   else max(value - lr_floor, 1e-12))
-        inner_params.update(inner_target(max(caused / inner_reached, 1e-3)))
+        # (bounded: one bad estimate must not send the inner stream to either extreme)
+        inner_params.update(inner_target(float(np.clip(caused / inner_reached, 0.5, 4.0))))
     # of the attempts, the smallest that meets the target, else the closest
     ok = [a for a in attempts if kind is None or a[2][kind] <= target]
     data, inner_stats, reached, _ = (min(ok, key=lambda a: len(a[0])) if ok else
