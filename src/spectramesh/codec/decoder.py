@@ -17,6 +17,7 @@ from ..errors import CorruptStreamError, FormatError, SpectrameshError, UsageErr
 from ..geometry.rigid import apply_rigid, decode_motion
 from ..spectral import SpectralBasis
 from ..transfer import DeformationTransfer
+from .ghost import decode_ghost, decode_ghost_frames, ghost_stream_info, is_ghost_stream
 from .isolated import isolated_vertices, read_isolated
 from .metadata import read_metadata
 from .parallel import progress_bar, run_tasks
@@ -349,8 +350,6 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
         (subclasses only) for a stream that is truncated, damaged, of an unsupported
         version, or otherwise not one this library writes.
     """
-    from .ghost import decode_ghost, is_ghost_stream
-
     if is_ghost_stream(data):  # the multi-resolution scheme (codec/ghost.py)
         return decode_ghost(data, frames=frames, progress=progress, workers=workers)
     dec = _guard(Decoder, data)
@@ -415,8 +414,6 @@ def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
     """
     from collections import OrderedDict
 
-    from .ghost import decode_ghost_frames, is_ghost_stream
-
     if is_ghost_stream(data):
         yield from decode_ghost_frames(data, frames, max_states=max_states)
         return
@@ -452,8 +449,6 @@ def stream_info(data: bytes | bytearray | memoryview) -> dict:
         JSON-ready: version, counts, clusters (frames, basis size, steps), and per
         section its bytes and bits per vertex per frame.
     """
-    from .ghost import ghost_stream_info, is_ghost_stream
-
     if is_ghost_stream(data):
         return ghost_stream_info(data)
     s = ParsedStream(data)

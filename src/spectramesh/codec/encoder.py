@@ -21,6 +21,7 @@ from ..errors import InputError
 from ..geometry.rigid import align_frames, encode_motion, rigid_alignment
 from ..spectral import EigenSolverError, SpectralBasis
 from ..transfer import DeformationTransfer
+from .ghost import encode_ghost, ghost_target
 from .isolated import isolated_vertices, write_isolated
 from .metadata import write_metadata
 from .parallel import progress_bar, run_tasks
@@ -432,8 +433,6 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
     p = EncodeParams(**params)
     p.check()
     if isinstance(animation, Animation):
-        from .ghost import encode_ghost, ghost_target
-
         n_ghost = ghost_target(p.ghost, animation.n_vertices)
         if n_ghost:  # big meshes: the multi-resolution scheme (codec/ghost.py)
             rest = {k: v for k, v in params.items() if k != "ghost"}
