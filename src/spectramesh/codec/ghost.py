@@ -77,6 +77,10 @@ AUTO_GHOST_VERTICES = 60000
 MAX_GHOST_FRACTION = 0.5
 #: Layout byte of the GHOST payload.
 GHOST_LAYOUT = 0
+#: A full-resolution result between this fraction of the target and the target is taken
+#: (measured on horse_gallop refined twice: a second search from 0.78 % to 0.91 % KG saved
+#: 1.2 % of the bytes and doubled the encoder's time).
+ACCEPT = 0.6
 #: Detail key-frames at most (each is a full-resolution key-frame).
 MAX_DETAILS = 256
 #: Share of the KG target that the detail key-frames' quantisation may take (their
@@ -767,8 +771,8 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
         if kind is None or kind == "bpvf":
             break
         value = reached[kind]
-        if 0.8 * target <= value <= target:
-            break
+        if ACCEPT * target <= value <= target:
+            break  # (a second inner search for a few % of size would double the time)
         # One correction: the ghost-caused part of the error against the inner stream's.
         inner_reached = inner_stats.get("reached", {}).get(kind)
         if not inner_reached:
