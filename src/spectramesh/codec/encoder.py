@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..animation import Animation
 from ..bitstream import SectionTag, write_container
@@ -420,15 +421,19 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
     t_start = time.perf_counter()
     p = EncodeParams(**params)
     p.check()
-    prep = prepare(animation)
-    report: dict = {}
-    if p.targets or not (p.fixed or p.tool != "auto"):
-        from .ratecontrol import choose_plan
+    # BLAS on one thread for the whole encode, as in every per-cluster task: rate
+    # control's factorisations round differently on two threads, and the bytes must not
+    # depend on the machine's thread settings (a Dask worker has one BLAS thread).
+    with threadpool_limits(limits=1):
+        prep = prepare(animation)
+        report: dict = {}
+        if p.targets or not (p.fixed or p.tool != "auto"):
+            from .ratecontrol import choose_plan
 
-        data, plan, report = choose_plan(prep, p, workers=workers, progress=progress)
-    else:
-        plan = fixed_plan(prep, p)
-        data, report = encode_plan(prep, plan, p, workers=workers, progress=progress)
+            data, plan, report = choose_plan(prep, p, workers=workers, progress=progress)
+        else:
+            plan = fixed_plan(prep, p)
+            data, report = encode_plan(prep, plan, p, workers=workers, progress=progress)
     if stats is not None:
         stats.update(report)
         if report.get("ranks") and plan.rank is None:

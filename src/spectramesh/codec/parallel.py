@@ -4,15 +4,21 @@ Clusters share nothing once the key-frames are decoded, so encoder and decoder h
 to worker processes. Every task runs with BLAS pinned to one thread, in the serial path
 too: a matrix product's rounding depends on how BLAS splits it over threads, and the
 encoder's bytes must not depend on how many workers made them.
+
+The tasks go to another engine (Dask: :mod:`spectramesh.distributed`) inside a
+:func:`task_runner` block: encoder and decoder call :func:`run_tasks` the same way either
+way, so their tasks, and so the bytes, are the same.
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import signal
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextvars import ContextVar
 
 from threadpoolctl import threadpool_limits
 
@@ -60,9 +66,32 @@ def progress_bar(progress, desc: str, total: int):
     return tqdm(desc=desc, total=total, leave=False, unit="cluster")
 
 
+#: The runner of :func:`task_runner` in force in this thread (None: local processes).
+_RUNNER: ContextVar[Callable | None] = ContextVar("spectramesh_task_runner", default=None)
+
+
+@contextlib.contextmanager
+def task_runner(runner: Callable | None) -> Iterator[None]:
+    """Send the :func:`run_tasks` calls made in this block (in this thread) to ``runner``.
+
+    Parameters
+    ----------
+    runner : callable or None
+        ``runner(fn, tasks, progress) -> [fn(*t) for t in tasks]`` (in order), e.g.
+        :class:`spectramesh.distributed.DaskRunner`; it must pin BLAS to one thread in
+        each task as :func:`run_tasks` does. None: the local processes again.
+    """
+    token = _RUNNER.set(runner)
+    try:
+        yield
+    finally:
+        _RUNNER.reset(token)
+
+
 def run_tasks(fn: Callable, tasks: Sequence[tuple], workers: int | None = None,
               progress=None) -> list:
-    """Return ``[fn(*t) for t in tasks]``, computed by ``workers`` processes.
+    """Return ``[fn(*t) for t in tasks]``, computed by ``workers`` processes, or by the
+    runner of an enclosing :func:`task_runner` block.
 
     Parameters
     ----------
@@ -75,6 +104,9 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple], workers: int | None = None,
     progress : callable, optional
         Called once per finished task (e.g. a progress bar's ``update``).
     """
+    runner = _RUNNER.get()
+    if runner is not None:
+        return runner(fn, list(tasks), progress)
     n = len(tasks)
     workers = default_workers(n) if workers is None else max(1, int(workers))
     if workers == 1 or n <= 1:
