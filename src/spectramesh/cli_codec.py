@@ -46,9 +46,12 @@ _read_stream = read_input_bytes
 
 
 def _add_output_options(s, output_help: str) -> None:
+    from .cli_distributed import add_distributed_options
+
     s.add_argument("-o", "--output", metavar="PATH", help=output_help)
     s.add_argument("-f", "--force", action="store_true", help="overwrite existing outputs")
     add_json_option(s, "one JSON object per input, one per line")
+    add_distributed_options(s)
 
 
 def register(sub) -> None:
@@ -241,6 +244,11 @@ def _cmd_encode(args) -> int:
     EncodeParams(**params).check()  # a bad setting is one usage error, not one per input
     quality = args.quality if args.quality is not None else args.json
 
+    if args.scheduler:
+        from .cli_distributed import run_distributed
+
+        return run_distributed(args, "encode", jobs, params=params, quality=quality)
+
     def encode_one(job: Job, progress: Progress) -> Result:
         return _encode_one(args, job, progress, params, quality)
 
@@ -248,16 +256,20 @@ def _cmd_encode(args) -> int:
 
 
 def _encode_one(args, job: Job, progress: Progress, params: dict, quality: bool) -> Result:
-    from . import codec, metrics
+    from . import codec
+    from .cli_distributed import resumed
     from .io._atomic import atomic_path
 
     out = job.output
     times: dict = {}
     t_start = time.perf_counter()
+    skip, force = resumed(args, job, "encode")
+    if skip is not None:
+        return skip
     if out == STDIO:
         check_stdout()
     else:
-        refuse_existing(out, args.force)  # before minutes of encoding
+        refuse_existing(out, force)  # before minutes of encoding
     with progress.step("read"), timed(times, "read_s"):
         anim, input_bytes = read_animation(job.input, args.format, **read_options(args))
     stats: dict = {}
@@ -279,26 +291,35 @@ def _encode_one(args, job: Job, progress: Progress, params: dict, quality: bool)
             write_output_bytes(data)
     else:
         # The temporary output exists from the start: an interrupted encode leaves none.
-        with atomic_path(out, force=args.force) as tmp:
+        with atomic_path(out, force=force) as tmp:
             data = work()
             with progress.step("write"), timed(times, "write_s"):
                 tmp.write_bytes(data)
     times["total_s"] = time.perf_counter() - t_start
+    counts = {"frames": anim.n_frames, "vertices": anim.n_vertices, "faces": anim.n_faces,
+              "input_bytes": input_bytes,
+              "raw_bytes": int(anim.vertices.size * 4 + anim.faces.size * 4)}
+    return encode_result(job, counts, len(data), params, stats, times, q)
 
-    raw = int(anim.vertices.size * 4 + anim.faces.size * 4)
-    bpvf = metrics.bpvf(len(data), anim.n_frames, anim.n_vertices)
-    record = {
-        "frames": anim.n_frames, "vertices": anim.n_vertices, "faces": anim.n_faces,
-        "input_bytes": input_bytes, "raw_bytes": raw, "bytes": len(data), "bpvf": bpvf,
-        "ratio": raw / len(data),
-        "params": _chosen_params(params, stats),
-        "times": times,
-    }
+
+def encode_result(job: Job, counts: dict, n_bytes: int, params: dict, stats: dict,
+                  times: dict, q: dict | None) -> Result:
+    """The record and the summary line of one encoded input (here or on a Dask worker).
+
+    ``counts``: the animation's ``frames``, ``vertices``, ``faces``, and ``input_bytes``,
+    ``raw_bytes``; ``stats``: what :func:`spectramesh.encode` reported.
+    """
+    from . import metrics
+
+    raw = counts["raw_bytes"]
+    bpvf = metrics.bpvf(n_bytes, counts["frames"], counts["vertices"])
+    record = {**counts, "bytes": n_bytes, "bpvf": bpvf, "ratio": raw / n_bytes,
+              "params": _chosen_params(params, stats), "times": times}
     if q is not None:
         record["quality"] = q
-    line = (f"{display_name(job.input)} -> {display_name(out, output=True)}: {len(data)} "
-            f"bytes, {bpvf:.3f} bpvf, {plan_text(stats)}, "
-            f"{anim.n_frames} frames x {anim.n_vertices} vertices; encoded in "
+    line = (f"{display_name(job.input)} -> {display_name(job.output, output=True)}: "
+            f"{n_bytes} bytes, {bpvf:.3f} bpvf, {plan_text(stats)}, "
+            f"{counts['frames']} frames x {counts['vertices']} vertices; encoded in "
             f"{times['encode_s']:.2f} s (read {times['read_s']:.2f} s)" + _quality_text(q))
     return Result(record, line)
 
@@ -328,6 +349,13 @@ def _cmd_decode(args) -> int:
                                   != io.format_of(f"x.{fmt}", for_writing=True)):
         raise UsageError(f"--format {fmt} contradicts the output name {named[0]}")
     frames = _parse_frames(args.frames) if args.frames else None
+    if args.scheduler:
+        from .cli_distributed import run_distributed
+
+        if args.original:
+            raise UsageError("--original with --scheduler: measure the quality with a local "
+                             "decode (or encode --quality, which measures on the workers)")
+        return run_distributed(args, "decode", jobs, frames=frames)
     originals: dict = {}
 
     def decode_one(job: Job, progress: Progress) -> Result:
@@ -341,16 +369,20 @@ def _cmd_decode(args) -> int:
 
 def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | None,
                 original) -> Result:
-    from . import codec, metrics
+    from . import codec
     from .animation import Animation
+    from .cli_distributed import resumed
 
     out = job.output
     times: dict = {}
     t_start = time.perf_counter()
+    skip, force = resumed(args, job, "decode")
+    if skip is not None:
+        return skip
     if out == STDIO:
         check_stdout()
     else:
-        refuse_existing(out, args.force)  # before the decode, not after
+        refuse_existing(out, force)  # before the decode, not after
     with progress.step("read"), timed(times, "read_s"):
         data = read_input_bytes(job.input)
     with progress.step("decode"), timed(times, "decode_s"):
@@ -362,15 +394,28 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
             sel = original.vertices if frames is None else original.vertices[frames]
             q = _quality(Animation(sel, original.faces), anim, len(data))
     with progress.step("write"), timed(times, "write_s"):
-        out_bytes = write_animation(out, anim, fmt, force=args.force)
+        out_bytes = write_animation(out, anim, fmt, force=force)
     times["ms_per_frame"] = 1000.0 * times["decode_s"] / anim.n_frames
     times["total_s"] = time.perf_counter() - t_start
+    counts = {"frames": anim.n_frames, "stream_frames": info["frames"],
+              "vertices": anim.n_vertices, "faces": anim.n_faces, "bytes": len(data),
+              "output_bytes": out_bytes}
+    return decode_result(job, counts, info, times, q)
 
-    bpvf = metrics.bpvf(len(data), info["frames"], info["vertices"])
+
+def decode_result(job: Job, counts: dict, info: dict, times: dict, q: dict | None) -> Result:
+    """The record and the summary line of one decoded input (here or on a Dask worker).
+
+    ``counts``: ``frames`` (decoded), ``stream_frames``, ``vertices``, ``faces``,
+    ``bytes`` (of the stream), ``output_bytes``; ``info``: the stream's
+    :func:`~spectramesh.codec.stream_info` (``version``, ``clusters``, ``keyframe``,
+    ``decoder``).
+    """
+    from . import metrics
+
+    bpvf = metrics.bpvf(counts["bytes"], counts["stream_frames"], counts["vertices"])
     record = {
-        "frames": anim.n_frames, "stream_frames": info["frames"],
-        "vertices": anim.n_vertices, "faces": anim.n_faces,
-        "bytes": len(data), "bpvf": bpvf, "output_bytes": out_bytes,
+        **counts, "bpvf": bpvf,
         "params": {"version": info["version"], "clusters": len(info["clusters"]),
                    "bases": [c["bases"] for c in info["clusters"]],
                    "keyframe": info["keyframe"], "decoder": info["decoder"]},
@@ -378,8 +423,9 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
     }
     if q is not None:
         record["quality"] = q
-    line = (f"{display_name(job.input)} -> {display_name(out, output=True)}: "
-            f"{anim.n_frames} frames x {anim.n_vertices} vertices from {len(data)} bytes "
-            f"({bpvf:.3f} bpvf); decoded in {times['decode_s']:.2f} s "
-            f"({times['ms_per_frame']:.1f} ms/frame)" + _quality_text(q))
+    line = (f"{display_name(job.input)} -> {display_name(job.output, output=True)}: "
+            f"{counts['frames']} frames x {counts['vertices']} vertices from "
+            f"{counts['bytes']} bytes ({bpvf:.3f} bpvf); decoded in "
+            f"{times['decode_s']:.2f} s ({times['ms_per_frame']:.1f} ms/frame)"
+            + _quality_text(q))
     return Result(record, line)
