@@ -81,12 +81,13 @@ def parse_scheduler(address: str) -> tuple[str, int | None]:
 
 
 @contextlib.contextmanager
-def connect(scheduler: str, *, wait_s: float = WORKER_WAIT_S) -> Iterator:
+def connect(scheduler: str, *, wait_s: float = WORKER_WAIT_S,
+            timeout_s: float = 20.0) -> Iterator:
     """Yield a :class:`distributed.Client` for ``scheduler`` (see :func:`parse_scheduler`).
 
     A local cluster is started here and stopped when the block ends. A remote scheduler
-    must have a worker within ``wait_s`` seconds; every worker must run this version of
-    spectramesh.
+    must answer within ``timeout_s`` seconds and have a worker within ``wait_s``; every
+    worker must have spectramesh (a warning when not this version).
 
     Raises
     ------
@@ -100,13 +101,13 @@ def connect(scheduler: str, *, wait_s: float = WORKER_WAIT_S) -> Iterator:
         # One thread per worker process: the codec's work holds the GIL in places, and
         # BLAS is pinned to one thread anyway.
         with LocalCluster(n_workers=int(arg), threads_per_worker=1, processes=True,
-                          dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+                          dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
                 Client(cluster) as client:
             check_workers(client)
             yield client
         return
     try:
-        client = Client(arg, timeout="20s")
+        client = Client(arg, timeout=f"{timeout_s}s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise UsageError(f"cannot reach the Dask scheduler at {arg}: {exc}") from None
     with client:
@@ -201,12 +202,15 @@ class DaskRunner:
         Addresses of the workers that ran the tasks.
     tasks : int
         Tasks submitted.
+    seconds : float
+        Wall time from their submission to their last result.
     """
 
     def __init__(self, client=None):
         self.client = client
         self.workers: set[str] = set()
         self.tasks = 0
+        self.seconds = 0.0
 
     def __call__(self, fn: Callable, tasks: list[tuple], progress=None) -> list:
         if len(tasks) <= 1:  # nothing to spread
@@ -236,6 +240,7 @@ class DaskRunner:
                 scattered[id(x)] = client.scatter(x, hash=False)
             return scattered[id(x)]
 
+        t0 = time.perf_counter()
         token = uuid.uuid4().hex[:10]
         name = getattr(fn, "__name__", "task").strip("_")
         futures = [client.submit(_cluster_task, fn, tuple(arg(a) for a in t), pure=False,
@@ -253,6 +258,7 @@ class DaskRunner:
         for res, addr in results:
             self.workers.add(addr)
             out.append(res)
+        self.seconds += time.perf_counter() - t0
         return out
 
 
@@ -384,7 +390,7 @@ def _encode_clip(src: Source, data, mesh: Source | None, mesh_data, params: dict
     from . import codec
 
     pin_blas()
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.thread_time()
     times: dict = {}
     try:
         t = time.perf_counter()
@@ -407,6 +413,7 @@ def _encode_clip(src: Source, data, mesh: Source | None, mesh_data, params: dict
     except Exception as exc:  # noqa: BLE001 - one clip's failure, reported, not fatal
         return _failure(exc)
     times["total_s"] = time.perf_counter() - t0
+    times["cpu_s"] = time.thread_time() - cpu0  # this task's thread; not its clusters'
     return {"ok": True, "data": stream, "frames": anim.n_frames, "vertices": anim.n_vertices,
             "faces": anim.n_faces, "raw_bytes": int(anim.vertices.size * 4
                                                     + anim.faces.size * 4),
@@ -417,7 +424,8 @@ def _encode_clip(src: Source, data, mesh: Source | None, mesh_data, params: dict
 def _where(runner: DaskRunner | None) -> dict:
     me = _worker_address()
     return {"worker": me, "cluster_tasks": runner.tasks if runner else 0,
-            "cluster_workers": sorted(runner.workers) if runner else []}
+            "cluster_workers": sorted(runner.workers) if runner else [],
+            "cluster_s": runner.seconds if runner else 0.0}
 
 
 def clip_quality(original, decoded, n_bytes: int) -> dict:
@@ -437,7 +445,7 @@ def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
     from . import codec, io
 
     pin_blas()
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.thread_time()
     times: dict = {}
     try:
         t = time.perf_counter()
@@ -471,6 +479,7 @@ def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
         return _failure(exc)
     times["ms_per_frame"] = 1000.0 * times["decode_s"] / max(anim.n_frames, 1)
     times["total_s"] = time.perf_counter() - t0
+    times["cpu_s"] = time.thread_time() - cpu0  # this task's thread; not its clusters'
     return {"ok": True, "data": payload, "frames": anim.n_frames,
             "stream_frames": info["frames"], "vertices": anim.n_vertices,
             "faces": anim.n_faces, "bytes": len(stream), "output_bytes": out_bytes,
@@ -755,6 +764,7 @@ def run_clips(client, kind: str, jobs: Sequence[tuple[str, str]], *, params: dic
                 futures[new] = i
                 done.add(new)
                 continue
+            payloads.pop(inp, None)  # the cluster's copy of the input is no longer needed
             results[i] = _finish(kind, inp, out, res, force or resume, send[inp])
             if i in notes:
                 results[i].note = notes[i]
