@@ -181,6 +181,133 @@ def speed_targets(eigen: list[dict], codec: list) -> list[str]:
     return out
 
 
+#: The library of the Dask section: every clip of ../shared/data (fixed settings, so that
+#: the throughput measures the distribution, not rate control's search), and the long
+#: clip whose clusters are spread.
+DASK_LIBRARY = ["fox/fox_walk.npz", "fox/fox_run.npz", "fox/fox_survey.npz",
+                "fox/fox_survey_soup.npz", "cesium_man/cesium_man.npz",
+                "cesium_man/cesium_man_welded.npz", "horse_gallop/horse_gallop.npz",
+                "chicken_crossing/chicken_crossing.npz", "samba/samba.npz", "jump/jump.npz"]
+DASK_SETTINGS = {"clusters": 2, "bases": 100}
+DASK_LONG = ("samba/samba.npz", {"clusters": 6, "bases": 200})
+DASK_WORKERS = (1, 2)
+
+
+def run_dask() -> dict:
+    """Clips per minute on LocalClusters of 1 and 2 worker processes, against the serial
+    encoder in this process; the long clip's clusters spread over the same workers."""
+    import tempfile
+
+    import spectramesh
+    from spectramesh import distributed, io
+
+    clips = [DATA / c for c in DASK_LIBRARY if (DATA / c).exists()]
+    if not clips:
+        return {}
+    out: dict = {"clips": [c.name for c in clips], "settings": DASK_SETTINGS,
+                 "cores": len(os.sched_getaffinity(0)), "load_before": os.getloadavg()}
+    t0 = time.perf_counter()
+    serial = {}
+    for c in clips:
+        serial[c.name] = spectramesh.encode(io.read(c), workers=1, **DASK_SETTINGS)
+    out["serial_s"] = time.perf_counter() - t0
+    long_path, long_settings = DATA / DASK_LONG[0], DASK_LONG[1]
+    t0 = time.perf_counter()
+    long_serial = spectramesh.encode(io.read(long_path), workers=1, **long_settings)
+    out["long"] = {"clip": long_path.name, "settings": long_settings,
+                   "serial_s": time.perf_counter() - t0}
+    out["runs"] = []
+    for n in DASK_WORKERS:
+        with tempfile.TemporaryDirectory() as tmp, distributed.connect(f"local:{n}") as client:
+            t0 = time.perf_counter()
+            res = distributed.encode_many(clips, Path(tmp) / "lib", client=client, split=False,
+                                          **DASK_SETTINGS)
+            wall = time.perf_counter() - t0
+            same = all(r.ok and Path(r.output).read_bytes() == serial[Path(r.input).name]
+                       for r in res)
+            t0 = time.perf_counter()
+            lr, = distributed.encode_many([long_path], Path(tmp) / "long", client=client,
+                                          split=True, **long_settings)
+            long_wall = time.perf_counter() - t0
+            long_same = lr.ok and Path(lr.output).read_bytes() == long_serial
+            run = {"workers": n, "wall_s": wall, "clips_per_min": 60.0 * len(clips) / wall,
+                   "identical": same, "clip_s": {Path(r.input).name: r.seconds for r in res},
+                   "cpu_s": sum(r.detail["times"]["cpu_s"] for r in res if r.ok),
+                   "long_wall_s": long_wall, "long_identical": long_same,
+                   "long_encode_s": lr.detail["times"]["encode_s"],
+                   "long_cluster_s": lr.detail["cluster_s"],
+                   "long_cluster_workers": len(lr.cluster_workers)}
+        print(f"dask {n} worker(s): {run['clips_per_min']:.1f} clips/min "
+              f"({wall:.1f} s), identical {same}; long clip {long_wall:.1f} s",
+              file=sys.stderr)
+        out["runs"].append(run)
+    out["load_after"] = os.getloadavg()
+    return out
+
+
+def dask_section(d: dict) -> list[str]:
+    """The Dask section of the page, from a stored :func:`run_dask`."""
+    runs = d["runs"]
+    one = runs[0]
+    lines = [
+        "| workers | library wall s | clips / min | speed-up | CPU s | CPU per worker | "
+        "bytes = serial | long clip wall s | speed-up | its clusters on | bytes = serial |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+        f"| serial (no Dask) | {d['serial_s']:.1f} | "
+        f"{60 * len(d['clips']) / d['serial_s']:.1f} | — | — | — | — | "
+        f"{d['long']['serial_s']:.1f} | — | — | — |",
+    ]
+    for r in runs:
+        share = r["cpu_s"] / (r["wall_s"] * r["workers"])
+        lines.append(
+            f"| {r['workers']} | {r['wall_s']:.1f} | {r['clips_per_min']:.1f} | "
+            f"{one['wall_s'] / r['wall_s']:.2f}× | {r['cpu_s']:.1f} | {100 * share:.0f} % | "
+            f"{'yes' if r['identical'] else 'NO'} | "
+            f"{r['long_wall_s']:.1f} | {one['long_wall_s'] / r['long_wall_s']:.2f}× | "
+            f"{r['long_cluster_workers']} worker(s) | "
+            f"{'yes' if r['long_identical'] else 'NO'} |")
+    clip_s = one["clip_s"]
+    total, longest = sum(clip_s.values()), max(clip_s.values())
+    biggest = max(clip_s, key=clip_s.get)
+    serial_part = max(0.0, 1.0 - one["long_cluster_s"] / one["long_encode_s"])
+    J = d["long"]["settings"]["clusters"]
+
+    def amdahl(w):
+        return 1.0 / (serial_part + (1.0 - serial_part) / min(w, J))
+
+    lines += [
+        "",
+        f"Load average (1, 5, 15 min) before: {', '.join(f'{x:.1f}' for x in d['load_before'])};"
+        f" after: {', '.join(f'{x:.1f}' for x in d['load_after'])}, on {d['cores']} cores "
+        "shared with other developers' jobs. *CPU s* is the CPU time of the clips' tasks, "
+        "*CPU per worker* the share of a core each worker process got over the run: "
+        "where it falls with more workers, the machine, not the distribution, was the "
+        "limit, and the speed-up is a lower bound.",
+        "",
+        "Expected beyond two workers, from these runs:",
+        "",
+        f"- **A library** scales with the workers until each has about one clip: clips are "
+        f"independent tasks (a few milliseconds of scheduling each, against "
+        f"{total / len(clip_s):.1f} s of work per clip on average here), and only the "
+        "streams (kilobytes) come back. The bound is the longest clip: "
+        f"{biggest} took {longest:.1f} s of the {total:.1f} s of the whole library, so "
+        f"no number of workers makes this library faster than {longest:.1f} s "
+        f"({total / longest:.1f}× at most) unless that clip's clusters are spread too. "
+        "With inputs sent as bytes (workers that do not share the file system) the "
+        "client's upload bandwidth is the other bound.",
+        f"- **One long clip** spreads over at most its cluster count (J = {J} here) and "
+        "keeps a serial part on the worker that runs its task (alignment, pose clustering, "
+        "key-frames, assembling the stream): measured on 1 worker, the per-cluster tasks "
+        f"are {100 * (1 - serial_part):.0f} % of its encode time, so Amdahl's law gives at "
+        f"most {amdahl(2):.2f}× on 2 workers, {amdahl(4):.2f}× on 4 and {amdahl(J):.2f}× "
+        f"on {J} or more. Each cluster task also moves its frames to a worker "
+        "(frames × vertices × 24 bytes): on a network, slower than on one machine.",
+        "- Rate-controlled encodes (a target, or no option) are one task per clip: they "
+        "scale over a library as above, but a single such clip does not spread.",
+    ]
+    return lines
+
+
 def _store(name: str, obj) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     tmp = RESULTS / f".{name}.tmp"
@@ -195,8 +322,8 @@ def _load(name: str, default):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--sections", nargs="*", default=["eigen", "codec", "rd"],
-                    choices=["eigen", "codec", "rd", "none"],
+    ap.add_argument("--sections", nargs="*", default=["eigen", "codec", "rd", "dask"],
+                    choices=["eigen", "codec", "rd", "dask", "none"],
                     help="sections to run now; the page is rendered from the stored "
                          "results of every section (docs/bench/)")
     ap.add_argument("--only", nargs="*", help="sequence names to run (codec section)")
@@ -248,7 +375,17 @@ def main(argv=None) -> int:
         else:
             print("rd: skipped (no sequence present)", file=sys.stderr)
 
+    if "dask" in run:
+        d = run_dask()
+        if d:
+            d.update(when=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                     machine=machine(), version=__version__)
+            _store("dask.json", d)
+        else:
+            print("dask: skipped (no sequence present)", file=sys.stderr)
+
     eigen = _load("eigen.json", {"rows": []})
+    dask = _load("dask.json", None)
     codec = _load("codec.json", {"rows": []})
     text = [
         "# Benchmarks",
@@ -292,6 +429,24 @@ def main(argv=None) -> int:
             "Speed targets (issue 4), from these runs:",
             "",
             *speed_targets(eigen["rows"], [tuple(r) for r in codec["rows"]]),
+            "",
+        ]
+    if dask:
+        text += [
+            "## Many clips on Dask",
+            "",
+            f"Run {dask['when']}, spectramesh {dask['version']}, on {dask['machine']}.",
+            "",
+            f"`spectramesh.distributed.encode_many` on a `LocalCluster` of 1 and 2 "
+            f"single-threaded worker processes: the library is the {len(dask['clips'])} "
+            f"clips of `../shared/data` ({', '.join(dask['clips'])}), encoded with "
+            f"{dask['settings']}, one task per clip; the long clip is "
+            f"{dask['long']['clip']} with {dask['long']['settings']}, its clusters as tasks. "
+            "Wall time from submission to the last stream written, cluster start-up left "
+            "out; *serial* is `spectramesh.encode(..., workers=1)` in one process, one clip "
+            "after the other. Every stream is compared with the serial one.",
+            "",
+            *dask_section(dask),
             "",
         ]
     if (RESULTS / "rd" / "rd.csv").exists():
