@@ -43,6 +43,21 @@ def _pinned(fn: Callable, args: tuple):
         return fn(*args)
 
 
+@contextlib.contextmanager
+def _sigint_held() -> Iterator[None]:
+    """Hold SIGINT back during the block (POSIX): Python swallows a KeyboardInterrupt
+    raised while ``os.fork``'s handlers run ("Exception ignored"), so a Ctrl-C that lands
+    as the workers are forked would be lost; held, it arrives just after."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def progress_bar(progress, desc: str, total: int):
     """Return the progress bar that a ``progress=`` argument asks for, or None.
 
@@ -121,7 +136,8 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple], workers: int | None = None,
     pool = ProcessPoolExecutor(max_workers=min(workers, n), mp_context=mp.get_context(method),
                                initializer=_ignore_sigint)
     try:
-        futures = [pool.submit(_pinned, fn, t) for t in tasks]
+        with _sigint_held():  # the workers are forked here, at the first submit
+            futures = [pool.submit(_pinned, fn, t) for t in tasks]
         out = []
         for f in futures:
             out.append(f.result())
