@@ -219,6 +219,9 @@ def run_dask() -> dict:
     out["runs"] = []
     for n in DASK_WORKERS:
         with tempfile.TemporaryDirectory() as tmp, distributed.connect(f"local:{n}") as client:
+            t0 = time.perf_counter()  # Dask's own cost of a task: 200 that do nothing
+            client.gather(client.map(abs, range(200), pure=False))
+            task_ms = (time.perf_counter() - t0) / 200 * 1000.0
             t0 = time.perf_counter()
             res = distributed.encode_many(clips, Path(tmp) / "lib", client=client, split=False,
                                           **DASK_SETTINGS)
@@ -230,7 +233,8 @@ def run_dask() -> dict:
                                           split=True, **long_settings)
             long_wall = time.perf_counter() - t0
             long_same = lr.ok and Path(lr.output).read_bytes() == long_serial
-            run = {"workers": n, "wall_s": wall, "clips_per_min": 60.0 * len(clips) / wall,
+            run = {"workers": n, "wall_s": wall, "task_ms": task_ms,
+                   "clips_per_min": 60.0 * len(clips) / wall,
                    "identical": same, "clip_s": {Path(r.input).name: r.seconds for r in res},
                    "cpu_s": sum(r.detail["times"]["cpu_s"] for r in res if r.ok),
                    "long_wall_s": long_wall, "long_identical": long_same,
@@ -243,6 +247,10 @@ def run_dask() -> dict:
         out["runs"].append(run)
     out["load_after"] = os.getloadavg()
     return out
+
+
+def _kw(settings: dict) -> str:
+    return ", ".join(f"`{k}={v}`" for k, v in settings.items())
 
 
 def dask_section(d: dict) -> list[str]:
@@ -287,8 +295,9 @@ def dask_section(d: dict) -> list[str]:
         "Expected beyond two workers, from these runs:",
         "",
         f"- **A library** scales with the workers until each has about one clip: clips are "
-        f"independent tasks (a few milliseconds of scheduling each, against "
-        f"{total / len(clip_s):.1f} s of work per clip on average here), and only the "
+        f"independent tasks ({max(r['task_ms'] for r in runs):.1f} ms of Dask's own per "
+        f"task, measured with empty tasks, against {total / len(clip_s):.1f} s of work "
+        "per clip on average here), and only the "
         "streams (kilobytes) come back. The bound is the longest clip: "
         f"{biggest} took {longest:.1f} s of the {total:.1f} s of the whole library, so "
         f"no number of workers makes this library faster than {longest:.1f} s "
@@ -440,8 +449,9 @@ def main(argv=None) -> int:
             f"`spectramesh.distributed.encode_many` on a `LocalCluster` of 1 and 2 "
             f"single-threaded worker processes: the library is the {len(dask['clips'])} "
             f"clips of `../shared/data` ({', '.join(dask['clips'])}), encoded with "
-            f"{dask['settings']}, one task per clip; the long clip is "
-            f"{dask['long']['clip']} with {dask['long']['settings']}, its clusters as tasks. "
+            f"{_kw(dask['settings'])}, one task per clip; the long clip is "
+            f"{dask['long']['clip']} with {_kw(dask['long']['settings'])}, its clusters as "
+            "tasks. "
             "Wall time from submission to the last stream written, cluster start-up left "
             "out; *serial* is `spectramesh.encode(..., workers=1)` in one process, one clip "
             "after the other. Every stream is compared with the serial one.",

@@ -26,6 +26,7 @@ evaluates its candidates one after another in the process that runs it.
 from __future__ import annotations
 
 import contextlib
+import copy
 import logging
 import os
 import sys
@@ -326,10 +327,27 @@ class Source:
         The input's path (its name, when sent).
     stamp : tuple or None
         The :func:`fingerprint` the worker must see at ``path`` (None: whatever is there).
+    name : str
+        The input as the user named it (for messages); default ``path``.
     """
 
     path: str
     stamp: tuple | None = None
+    name: str = ""
+
+
+@contextlib.contextmanager
+def _named(local: str, src: Source) -> Iterator[None]:
+    """Errors name the input as the user did, not the worker's path or copy of it."""
+    try:
+        yield
+    except SpectrameshError as exc:
+        msg = str(exc).replace(str(local), src.name or src.path)
+        if msg == str(exc):
+            raise
+        new = copy.copy(exc)
+        new.args = (msg,)
+        raise new from None
 
 
 def _local_path(src: Source, data, folder: Path) -> str:
@@ -357,7 +375,8 @@ def _read_animation(src: Source, data, mesh: Source | None, mesh_data, read_opts
         path = _local_path(src, data, Path(tmp))
         if mesh is not None:
             opts["mesh"] = _local_path(mesh, mesh_data, Path(tmp))
-        return io.read(path, **opts), input_size(path)
+        with _named(path, src):
+            return io.read(path, **opts), input_size(path)
 
 
 def _failure(exc: BaseException) -> dict:
@@ -443,13 +462,18 @@ def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
     sees ``probe``, the file this run made in the output folder; else its bytes come
     back)."""
     from . import codec, io
+    from .cli_base import read_input_bytes
 
     pin_blas()
     t0, cpu0 = time.perf_counter(), time.thread_time()
     times: dict = {}
     try:
         t = time.perf_counter()
-        stream = data if data is not None else Path(_local_path(src, None, Path())).read_bytes()
+        if data is None:
+            path = _local_path(src, None, Path())
+            with _named(path, src):
+                data = read_input_bytes(path)
+        stream = data
         times["read_s"] = time.perf_counter() - t
         info = codec.stream_info(stream)
         here = _split_here(split, info["frames"] * info["vertices"], spare_threads)
@@ -712,10 +736,10 @@ def run_clips(client, kind: str, jobs: Sequence[tuple[str, str]], *, params: dic
     def source(path: str) -> tuple[Source, object]:
         if not send[path]:
             # absolute: a worker's working folder is not this process's
-            return Source(os.path.abspath(path), stamps[path]), None
+            return Source(os.path.abspath(path), stamps[path], path), None
         if path not in payloads:
             payloads[path] = client.scatter(_input_payload(path, read_options), hash=False)
-        return Source(path), payloads[path]
+        return Source(path, None, path), payloads[path]
 
     mesh_src, mesh_data = source(str(mesh)) if mesh else (None, None)
     probes = _probes(client, {str(Path(jobs[i][1]).parent) for i in pending}) \
