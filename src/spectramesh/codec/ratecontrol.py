@@ -35,7 +35,7 @@ import numpy as np
 
 from ..cluster import keyframes as choose_keyframes
 from ..cluster import kmedoids
-from ..coding.coefficients import default_bands, default_steps
+from ..coding.coefficients import default_bands, default_steps, encode_cluster_coefficients
 from ..coding.keyframes import encode_keyframes
 from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
 from ..errors import InputError
@@ -48,7 +48,9 @@ from .encoder import (
     assemble_stream,
     rank_for_step,
     spectral_scale,
+    surface_area,
 )
+from .parallel import run_tasks
 from .params import (
     DEFAULT_TARGET_KG,
     TOOL_NAMES,
@@ -184,16 +186,30 @@ class VertexCandidate(_Candidate):
                      build=lambda: (self._stream(plan, blk.data), plan, kg, lr), ranks=(r,))
 
 
+#: Basis size of the spectral tool under rate control (at most a third of the vertices):
+#: measured on horse_gallop at KG 1 %, 700 bases code as small as 1000 (0.561 against
+#: 0.562 bpvf) and 400 only 8 % larger, while the basis costs the decoder about K^1.5;
+#: the finest qualities go to more clusters or to the vertex tool, not to more bases.
+SPECTRAL_BASES = 600
+
 #: Frames per cluster on which a spectral evaluation runs the transfer during the search.
 SUBSET_FRAMES = 24
 
 
+def _basis_task(K, F, k: int, mass: str):
+    """A worker's task: the canonical basis of one decoded key-frame."""
+    return _basis_of(K, F, k, mass)
+
+
 class SpectralCandidate(_Candidate):
-    """Trajectory PCA of the spectral coefficients of J clusters, with transfer."""
+    """J clusters with their key-frames and bases, coded by the trajectory PCA of their
+    spectral coefficients or (``tool=PREDICTIVE``) by format 1.0's predictive coder."""
 
     def __init__(self, prep: Prepared, p: EncodeParams, need_lr: bool, align: bool,
-                 clusters: int, bases: int, keyframe_bits: int, layout: Layout):
+                 clusters: int, bases: int, keyframe_bits: int, layout: Layout, *,
+                 workers: int | None = None):
         super().__init__(prep, p, need_lr)
+        self.tool = ClusterTool.SPECTRAL_PCA
         self.align, self.layout, self.bits = align, layout, int(keyframe_bits)
         self.motion_bytes, _, _, self.Y = prep.motion(p, align)
         Y, F = self.Y, prep.F
@@ -205,12 +221,15 @@ class SpectralCandidate(_Candidate):
         self.key_bytes, K_hat = encode_keyframes(keys, F, bits=self.bits)
         self.states = []
         flags = DecoderFlags(p.decoder)
+        # the bases, the costly part, on worker processes (one per core)
+        bases_ = run_tasks(_basis_task, [(K_hat[j], F, self.bases, p.mass) for j in range(J)],
+                           workers)
         for j in range(J):
             frames = np.asarray(self.clustering.members[j], dtype=np.int64)
             key = int(self.clustering.medoids[j]) if p.keyframe == "medoid" else -1
             coded = frames[frames != key]
             K = K_hat[j]
-            basis = _basis_of(K, F, self.bases, p.mass)
+            basis = bases_[j]
             C_key = basis.project(K)
             st = {"frames": frames, "key": key, "coded": coded, "K": K, "basis": basis,
                   "C_key": C_key, "bands": default_bands(basis.k),
@@ -224,7 +243,7 @@ class SpectralCandidate(_Candidate):
             if coded.size:
                 C = basis.project(Y[coded])
                 Z = np.ascontiguousarray((C - C_key).transpose(1, 2, 0))
-                st.update(Z=Z, svd=svd_layout(Z, layout),
+                st.update(Z=Z, C=C, svd=svd_layout(Z, layout),
                           shape=BlockShape(basis.k, coded.size, SpatialCoder.BANDS,
                                            bands=st["bands"]))
                 if flags & DecoderFlags.DEFORMATION_TRANSFER:
@@ -239,8 +258,22 @@ class SpectralCandidate(_Candidate):
         return tuple(st["shape"].max_rank(self.layout) if "shape" in st else 0
                      for st in self.states)
 
+    def predictive(self) -> SpectralCandidate:
+        """The same clusters, key-frames and bases coded by format 1.0's predictive coder
+        (shares every array with this candidate)."""
+        import copy
+
+        other = copy.copy(self)
+        other.tool = ClusterTool.PREDICTIVE
+        other.name = self.name.replace("spectral", "predictive").rsplit(" ", 1)[0]
+        plan = other.plan(1e-3)
+        empty = [other._info(st, plan.step, np.zeros(st["coded"].size, bool))
+                 for st in other.states]
+        other.overhead = len(other._stream(plan, empty, [b""] * len(other.states)))
+        return other
+
     def plan(self, step: float) -> Plan:
-        return Plan(ClusterTool.SPECTRAL_PCA, len(self.states), self.bases, float(step),
+        return Plan(self.tool, len(self.states), self.bases, float(step),
                     None, self.layout, self.bits, self.align)
 
     def _info(self, st, step: float, transfer) -> ClusterInfo:
@@ -250,7 +283,7 @@ class SpectralCandidate(_Candidate):
         if not (flags & DecoderFlags.FRAME_CHOICE and flags & DecoderFlags.DEFORMATION_TRANSFER):
             transfer = None
         return ClusterInfo(st["frames"], st["key"], min(self.bases, basis.k), basis.k,
-                           st["bands"], steps, transfer, ClusterTool.SPECTRAL_PCA)
+                           st["bands"], steps, transfer, self.tool)
 
     def _stream(self, plan: Plan, infos, payloads) -> bytes:
         return assemble_stream(self.prep, self.p, plan, self.motion_bytes, self.Y,
@@ -277,14 +310,21 @@ class SpectralCandidate(_Candidate):
                 continue
             q = step * st["scale"]
             steps = default_steps(q, st["bands"], tilt=self.p.step_tilt)
-            r = rank_for_step(st["svd"][0], q * factor, st["Z"].size) if ranks is None \
-                else int(ranks[j])
-            blk = encode_block(st["Z"], st["shape"], rank=r, step=q, weight_steps=steps,
-                               layout=self.layout, svd=st["svd"])
             n = st["coded"].size
             sub = np.arange(n) if full or n <= SUBSET_FRAMES else np.unique(
                 np.linspace(0, n - 1, SUBSET_FRAMES).round().astype(np.int64))
-            C_hat = st["C_key"] + blk.Z_hat[:, :, sub].transpose(2, 0, 1)
+            if self.tool == ClusterTool.PREDICTIVE:
+                data, C_all = encode_cluster_coefficients(st["C"], st["C_key"], steps,
+                                                          st["bands"])
+                r = 0
+                C_hat = C_all[sub]
+            else:
+                r = rank_for_step(st["svd"][0], q * factor, st["Z"].size) if ranks is None \
+                    else int(ranks[j])
+                blk = encode_block(st["Z"], st["shape"], rank=r, step=q, weight_steps=steps,
+                                   layout=self.layout, svd=st["svd"])
+                data = blk.data
+                C_hat = st["C_key"] + blk.Z_hat[:, :, sub].transpose(2, 0, 1)
             P = basis.reconstruct(C_hat)
             out = P
             Yc = self.Y[st["coded"][sub]]
@@ -303,17 +343,28 @@ class SpectralCandidate(_Candidate):
 
                 lr_parts.append((lr_per_frame(Yc, out, self.prep.F), n))
             infos.append(self._info(st, step, transfer))
-            payloads.append(blk.data)
+            payloads.append(data)
             ranks_out.append(r)
-            size += len(blk.data)
+            size += len(data)
         kg = 100.0 * np.sqrt(err2) / self.denom
         lr = None
         if self.need_lr:
             # LR averages over every frame (each part: per-frame values, frames it stands for)
             total = sum(float(np.mean(v)) * n for v, n in lr_parts)
             lr = total / self.prep.n_frames
-        plan = Plan(ClusterTool.SPECTRAL_PCA, len(self.states), self.bases, float(step),
-                    max(ranks_out) if ranks_out else None, self.layout, self.bits, self.align)
+        if self.tool == ClusterTool.PREDICTIVE:
+            # the stream's step is format 1.0's, relative to diagonal * sqrt(area)
+            st0 = self.states[0]
+            used = np.unique(self.prep.F)
+            diag0 = float(np.linalg.norm(np.ptp(st0["K"][used], axis=0))) or 1.0
+            rel = step * st0["scale"] / (diag0 * np.sqrt(max(surface_area(st0["K"],
+                                                                      self.prep.F), 1e-300)))
+            plan = Plan(self.tool, len(self.states), self.bases, float(rel), None, None,
+                        self.bits, self.align)
+        else:
+            plan = Plan(self.tool, len(self.states), self.bases, float(step),
+                        max(ranks_out) if ranks_out else None, self.layout, self.bits,
+                        self.align)
         ranks_t = tuple(ranks_out)
         if full:
             build = (lambda: (self._stream(plan, infos, payloads), plan, kg, lr))
@@ -463,12 +514,26 @@ def land(cand: _Candidate, kind: str, target: float, fv: int, *,
     return best, tried
 
 
-def _spectral_bits(step: float, prep: Prepared) -> int:
-    """Key-frame bits whose grid step is about the trajectory step (the key-frame's
-    error is the transferred detail's: finer does not pay, coarser dominates)."""
+#: Share of a KG target's error (in energy) that the key-frames' quantisation may take:
+#: their error reaches every frame through the transfer, and it is a floor no step of the
+#: coefficients can lower (samba at KG 0.4 %: 9-bit key-frames alone cost 0.17 % KG).
+KEYFRAME_ERROR_SHARE = 0.1
+
+
+def _spectral_bits(step: float, prep: Prepared, kind: str, target: float) -> int:
+    """Key-frame bits for the spectral tools.
+
+    For a KG target, the coarsest grid whose uniform quantisation error (step / sqrt 12
+    per coordinate, in every frame) stays within :data:`KEYFRAME_ERROR_SHARE` of the
+    target's error energy; otherwise a grid step about the trajectory step.
+    """
     extent = float(np.ptp(prep.X[0], axis=0).max()) or 1.0
-    q = max(step, 1e-9) * prep.diag
-    return int(np.clip(np.ceil(np.log2(extent / q + 1.0)) + 1, 6, 16))
+    if kind == "kg":
+        err = np.sqrt(KEYFRAME_ERROR_SHARE) * target / 100.0 * _kg_denominator(prep.X)
+        q = err * np.sqrt(12.0 / prep.X.size)
+    else:
+        q = max(step, 1e-9) * prep.diag
+    return int(np.clip(np.ceil(np.log2(extent / max(q, 1e-300) + 1.0)), 6, 16))
 
 
 def _at_target(pt: Point, kind: str, target: float, fv: int) -> float:
@@ -516,8 +581,10 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                                 [(x.step, x.factor, x.bytes, x.kg, x.lr) for x in tried]))
         if pt is not None and _better(kind, pt, state["best"], fv):
             state["best"] = pt
-        if bar:
+        if bar is not None:  # not `if bar`: a tqdm without a total refuses bool()
             bar.update()
+        err = "kg" if kind == "bpvf" else kind
+        state["floor"] = min(x.metric(err, fv) for x in tried) if tried else float("inf")
         return pt
 
     tools = [TOOL_NAMES[p.tool]] if p.tool != "auto" else [ClusterTool.VERTEX_PCA,
@@ -536,7 +603,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         pt = run(cands[0])
         vertex_step = pt.step if pt is not None else None
     if ClusterTool.SPECTRAL_PCA in tools:
-        K = default_bases(n) if p.bases is None else int(p.bases)
+        K = min(SPECTRAL_BASES, default_bases(n)) if p.bases is None else int(p.bases)
         lay = _pca_layout(p.layout, ClusterTool.SPECTRAL_PCA)
         start = vertex_step
         if p.keyframe_bits is not None:
@@ -544,16 +611,26 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         else:
             guess = start if start is not None else _Candidate(prep, p, False).start_step(
                 kind, target)
-            bits = _spectral_bits(guess, prep)
-        Js = [int(p.clusters)] if p.clusters is not None else [
-            1, min(nf, max(2, default_clusters(nf) // 2))]
-        for i, J in enumerate(dict.fromkeys(Js)):
+            bits = _spectral_bits(guess, prep, kind, target)
+        Jd = default_clusters(nf)
+        Js = [int(p.clusters)] if p.clusters is not None else list(dict.fromkeys(
+            [1, min(nf, max(2, Jd // 2)), min(nf, max(2, Jd))]))
+        skip: set[int] = set()
+        for i, J in enumerate(Js):
+            if i in skip:
+                continue
             try:
                 cand = SpectralCandidate(prep, p, need_lr, p.align is not False, J, K, bits,
-                                         lay)
+                                         lay, workers=workers)
             except InputError:
                 continue
             pt = run(cand, start)
+            if J > 1 or p.clusters is not None:
+                # with several clusters, format 1.0's predictive coder on the same bases
+                # (it wins at the finest qualities of long, high-rank captures)
+                pp = run(cand.predictive(), pt.step if pt is not None else start)
+                if pt is None or (pp is not None and _better(kind, pp, pt, fv)):
+                    pt = pp
             if i + 1 < len(Js) and pt is not None:
                 # does a finer step still pay? if the error hardly falls, the transfer's
                 # floor is near: more clusters may pay, else they cannot
@@ -563,7 +640,9 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                     break
             if pt is not None:
                 start = pt.step
-    if bar:
+            elif i + 2 < len(Js) and kind != "bpvf" and state["floor"] > 2.5 * target:
+                skip.add(i + 1)  # far from the target: skip the middle rung
+    if bar is not None:
         bar.close()
     best, closest = state["best"], state["closest"]
     missed = best is None
