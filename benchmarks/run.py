@@ -398,8 +398,9 @@ def dask_section(d: dict) -> list[str]:
         f"most {amdahl(2):.2f}× on 2 workers, {amdahl(4):.2f}× on 4 and {amdahl(J):.2f}× "
         f"on {J} or more. Each cluster task also moves its frames to a worker "
         "(frames × vertices × 24 bytes): on a network, slower than on one machine.",
-        "- Rate-controlled encodes (a target, or no option) are one task per clip: they "
-        "scale over a library as above, but a single such clip does not spread.",
+        "- Rate-controlled encodes (a target, or no option) search in the clip's task, one "
+        "candidate after another: they scale over a library as above, and a single such "
+        "clip spreads only the bases of its candidates' clusters.",
     ]
     return lines
 

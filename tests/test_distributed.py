@@ -98,6 +98,20 @@ def test_long_clip_clusters_spread_over_workers(client, long_clip, tmp_path):
                                   spectramesh.decode(serial, workers=1).vertices)
 
 
+def test_rate_control_bases_on_workers(client, mesh, tmp_path):
+    """A target: the search runs in the clip's task, the bases of its candidates' clusters
+    go to the workers; the stream is the serial one."""
+    V, F = mesh
+    anim = synthetic.bend_animation(V, F, frames=60, seed=5)
+    path = tmp_path / "rc.npz"
+    io.write(path, anim)
+    settings = {"tool": "spectral", "target_kg": 2.0, "clusters": 3}
+    r, = sd.encode_many([path], tmp_path / "out", client=client, split=True, **settings)
+    assert r.ok, r.error
+    assert Path(r.output).read_bytes() == spectramesh.encode(anim, workers=1, **settings)
+    assert r.cluster_tasks == 3 and r.detail["stats"]["target_met"]
+
+
 def test_trajectory_tool_and_sent_inputs_match_serial(client, library, tmp_path):
     d, paths, _ = library
     good = [p for p in paths if p.name != "broken.npz"]

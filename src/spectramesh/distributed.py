@@ -19,8 +19,9 @@ both become Dask tasks:
   when every worker sees the same file there (size and modification time), and sent as
   bytes otherwise.
 
-Rate-controlled encodes (a target, or no option) are one task per clip: the search
-evaluates its candidates one after another in the process that runs it.
+Rate-controlled encodes (a target, or no option) search in the clip's task, one candidate
+after another; the bases of a spectral candidate's clusters go through ``run_tasks``, and
+so become tasks too.
 """
 
 from __future__ import annotations
