@@ -196,10 +196,15 @@ def test_cli_scheduler_json_table_and_resume(client, library, tmp_path, capsys):
     recs = _records(capsys.readouterr().out)
     assert [r.get("skipped", False) for r in recs] == [True, False, True, True]
 
-    # decode the streams on the cluster into a folder the workers see
+    # decode the streams on the cluster into a folder the workers see, the scheduler
+    # named by its scheduler file this time
     smsh = sorted(out.glob("*.smsh"))
+    # (as `dask scheduler --scheduler-file` writes it; Client.write_scheduler_file of
+    # distributed 2026.11 fails to serialise its own metrics)
+    (tmp_path / "scheduler.json").write_text(json.dumps({"type": "Scheduler",
+                                                          "address": address}))
     assert main(["decode", *map(str, smsh), "-o", f"{tmp_path / 'dec'}/", "--scheduler",
-                 address, "--json"]) == 0
+                 str(tmp_path / "scheduler.json"), "--json"]) == 0
     recs = _records(capsys.readouterr().out)
     assert all(r["ok"] and r["frames"] == r["stream_frames"] for r in recs)
     for s in smsh:

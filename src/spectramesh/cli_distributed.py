@@ -31,8 +31,8 @@ def add_distributed_options(parser) -> None:
     g.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the clips, and the clusters of long clips, as tasks of a Dask "
                    "cluster: a scheduler's address (tcp://host:8786, started with `dask "
-                   "scheduler`), 'local' (one worker process per core, started and stopped "
-                   "by this command) or 'local:N'")
+                   "scheduler`) or its --scheduler-file, 'local' (one worker process per "
+                   "core, started and stopped by this command) or 'local:N'")
     g.add_argument("--resume", action="store_true",
                    help="skip outputs that exist and verify (a stream: its header and "
                    "CRCs; an animation: its CRCs and counts); code the others again")

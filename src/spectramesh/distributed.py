@@ -58,12 +58,13 @@ WORKER_WAIT_S = 60.0
 # --------------------------------------------------------------------------- cluster
 
 
-def parse_scheduler(address: str) -> tuple[str, int | None]:
+def parse_scheduler(address: str) -> tuple[str, int | str]:
     """Return ``("local", workers)`` or ``("remote", address)`` for ``--scheduler``.
 
     ``local`` is a :class:`distributed.LocalCluster` of one single-threaded worker process
     per usable core, ``local:N`` of N; anything else is a scheduler's address
-    (``tcp://host:8786``, ``host:8786``, ``tls://...``, a scheduler file's path).
+    (``tcp://host:8786``, ``host:8786``, ``tls://...``), or the path of the JSON file
+    that ``dask scheduler --scheduler-file`` writes.
     """
     a = str(address).strip()
     if a == "local":
@@ -109,7 +110,10 @@ def connect(scheduler: str, *, wait_s: float = WORKER_WAIT_S,
             yield client
         return
     try:
-        client = Client(arg, timeout=f"{timeout_s}s")
+        if os.path.isfile(arg):  # a scheduler file (shared file systems, HPC batch jobs)
+            client = Client(scheduler_file=arg, timeout=f"{timeout_s}s")
+        else:
+            client = Client(arg, timeout=f"{timeout_s}s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise UsageError(f"cannot reach the Dask scheduler at {arg}: {exc}") from None
     with client:
