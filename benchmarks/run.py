@@ -379,9 +379,18 @@ def dask_section(d: dict) -> list[str]:
         "where it falls with more workers, the machine, not the distribution, was the "
         "limit, and the speed-up is a lower bound.",
         "",
+        f"The work itself does not grow with the workers: the clips' tasks took "
+        f"{one['cpu_s']:.1f} CPU s on 1 worker and "
+        + ", ".join(f"{r['cpu_s']:.1f} on {r['workers']}" for r in runs[1:])
+        + f" ({100 * (runs[-1]['cpu_s'] / one['cpu_s'] - 1):+.1f} %). With a core to "
+        f"itself, a worker encodes this library at {60 * len(clip_s) / one['cpu_s']:.1f} "
+        "clips per minute of CPU.",
+        "",
         "Expected beyond two workers, from these runs:",
         "",
-        f"- **A library** scales with the workers until each has about one clip: clips are "
+        f"- **A library** scales with the workers (about "
+        f"{60 * len(clip_s) / one['cpu_s']:.0f} clips per minute per free core for clips "
+        "like these) until each has about one clip: clips are "
         f"independent tasks ({max(r['task_ms'] for r in runs):.1f} ms of Dask's own per "
         f"task, measured with empty tasks, against {total / len(clip_s):.1f} s of work "
         "per clip on average here), and only the "
