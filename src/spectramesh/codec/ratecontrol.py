@@ -98,6 +98,8 @@ class Outcome:
     evals: int
     seconds: float
     tried: list = field(default_factory=list)
+    #: error at a third of the landed step over the error at it (near 1: a floor)
+    floor_ratio: float | None = None
 
 
 def _kg_denominator(X: np.ndarray) -> float:
@@ -625,19 +627,24 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
             except InputError:
                 continue
             pt = run(cand, start)
-            if J > 1 or p.clusters is not None:
-                # with several clusters, format 1.0's predictive coder on the same bases
-                # (it wins at the finest qualities of long, high-rank captures)
+            last = i + 1 == len(Js)
+            floor_near = pt is None
+            if pt is not None and (not last or J > 1):
+                # does a finer step still pay? if the error hardly falls, the transfer's
+                # floor is near: more clusters may pay (else they cannot), and at the
+                # last rung format 1.0's predictive coder on the same bases may
+                finer = cand.evaluate(pt.step / 3.0, 1.0, pt.ranks)
+                err = "kg" if kind == "bpvf" else kind
+                ratio = finer.metric(err, fv) / pt.metric(err, fv)
+                outcomes[-1].floor_ratio = round(float(ratio), 3)
+                floor_near = ratio >= 0.65
+            if J > 1 and (last or p.clusters is not None) and floor_near:
+                # it wins at the finest qualities of long, high-rank captures
                 pp = run(cand.predictive(), pt.step if pt is not None else start)
                 if pt is None or (pp is not None and _better(kind, pp, pt, fv)):
                     pt = pp
-            if i + 1 < len(Js) and pt is not None:
-                # does a finer step still pay? if the error hardly falls, the transfer's
-                # floor is near: more clusters may pay, else they cannot
-                finer = cand.evaluate(pt.step / 3.0, 1.0, pt.ranks)
-                err = "kg" if kind == "bpvf" else kind
-                if finer.metric(err, fv) < 0.65 * pt.metric(err, fv):
-                    break
+            if not floor_near:
+                break
             if pt is not None:
                 start = pt.step
             elif i + 2 < len(Js) and kind != "bpvf" and state["floor"] > 2.5 * target:
@@ -664,7 +671,8 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         "rate_control": {"candidates": [
             {"name": o.name, "evals": o.evals, "seconds": round(o.seconds, 3),
              "bytes": None if o.point is None else o.point.bytes,
-             "kg": None if o.point is None else o.point.kg} for o in outcomes],
+             "kg": None if o.point is None else o.point.kg,
+             "floor_ratio": o.floor_ratio} for o in outcomes],
             "seconds": time.perf_counter() - t0},
         "clusters": plan.clusters,
         "bases": plan.bases,
