@@ -139,7 +139,7 @@ RD_RUNS = ["horse_gallop/horse_gallop.npz", "samba/samba.npz", "jump/jump.npz",
 
 #: The tool ablation (issue 9): each target coded with one tool only, with the encoder's
 #: choice, and with that choice but the key-frames at format 1.0's fixed 11 bits.
-TOOL_TARGETS = (1.0, 0.5)
+TOOL_TARGETS = (1.0,)
 TOOL_VARIANTS = [
     ("vertex PCA", {"tool": "vertex"}),
     ("spectral PCA", {"tool": "spectral"}),
