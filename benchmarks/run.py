@@ -78,13 +78,19 @@ def machine() -> str:
             f"Python {v.get('python')}, numpy {v.get('numpy')}, scipy {v.get('scipy')}")
 
 
-def run_codec(path: Path, params: dict) -> dict:
-    proc = subprocess.run([sys.executable, "-c", _CHILD, str(path), json.dumps(params)],
+def run_child(code: str, *args, what: str = "benchmark") -> dict:
+    """Run ``code`` in a fresh interpreter (its own peak memory) and return the JSON of
+    its ``RESULT`` line; raise with the end of its stderr when there is none."""
+    proc = subprocess.run([sys.executable, "-c", code, *map(str, args)],
                           capture_output=True, text=True, timeout=3600)
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
             return json.loads(line[7:])
-    raise RuntimeError(f"benchmark of {path} failed:\n{proc.stderr[-2000:]}")
+    raise RuntimeError(f"{what} of {args[0]} failed:\n{proc.stderr[-2000:]}")
+
+
+def run_codec(path: Path, params: dict) -> dict:
+    return run_child(_CHILD, path, json.dumps(params))
 
 
 def _setting(r: dict) -> str:
@@ -171,12 +177,10 @@ print("RESULT " + json.dumps({
 
 
 def run_tool(path: Path, params: dict) -> dict:
-    proc = subprocess.run([sys.executable, "-c", _TOOL_CHILD, str(path), json.dumps(params)],
-                          capture_output=True, text=True, timeout=3600)
-    for line in proc.stdout.splitlines():
-        if line.startswith("RESULT "):
-            return json.loads(line[7:])
-    return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "failed"}
+    try:
+        return run_child(_TOOL_CHILD, path, json.dumps(params), what="tool run")
+    except RuntimeError as exc:  # a failed variant is a row, not the end of the section
+        return {"error": str(exc).strip().splitlines()[-1]}
 
 
 def tools_table(rows: list[dict]) -> list[str]:
@@ -219,12 +223,7 @@ print("RESULT " + json.dumps(compare(V, F, int(sys.argv[2]))))
 
 
 def run_eigen(path: Path, k: int) -> dict:
-    proc = subprocess.run([sys.executable, "-c", _EIGEN_CHILD, str(path), str(k)],
-                          capture_output=True, text=True, timeout=3600)
-    for line in proc.stdout.splitlines():
-        if line.startswith("RESULT "):
-            return json.loads(line[7:])
-    raise RuntimeError(f"eigen benchmark of {path} failed:\n{proc.stderr[-2000:]}")
+    return run_child(_EIGEN_CHILD, path, k, what="eigen benchmark")
 
 
 def eigen_table(rows: list[dict]) -> list[str]:

@@ -37,6 +37,14 @@ _REQUIRED = (SectionTag.PARAMS, SectionTag.CONNECTIVITY, SectionTag.KEYFRAMES,
              SectionTag.MOTION, SectionTag.CLUSTERS)
 
 
+def _at_most_one(by_tag: dict, tag: SectionTag) -> bool:
+    """Whether the optional-once section ``tag`` is there; twice is corrupt."""
+    n = len(by_tag.get(tag, []))
+    if n > 1:
+        raise CorruptStreamError(f"{n} {tag.name} sections (at most one)", section=tag.name)
+    return n == 1
+
+
 class ParsedStream:
     """A verified stream: sections checked and small ones parsed; payloads not decoded.
 
@@ -73,11 +81,7 @@ class ParsedStream:
         self.labels, self.clusters = read_clusters(
             mv, self.params.n_frames, self.params.n_vertices, off,
             frame_choice=bool(self.params.decoder & DecoderFlags.FRAME_CHOICE))
-        n_tools = len(by_tag.get(SectionTag.TOOLS, []))
-        if n_tools > 1:
-            raise CorruptStreamError(f"{n_tools} TOOLS sections (at most one)",
-                                     section="TOOLS")
-        if n_tools:
+        if _at_most_one(by_tag, SectionTag.TOOLS):
             mv, off = by_tag[SectionTag.TOOLS][0]
             tools = read_tools(mv, len(self.clusters), off)
             self.clusters = with_tools(self.clusters, tools, self.params.n_vertices,
@@ -88,11 +92,7 @@ class ParsedStream:
                 f"{len(self.clusters)} clusters but {len(coefs)} COEFFICIENTS sections",
                 section="COEFFICIENTS")
         self.isolated = None
-        n_iso = len(by_tag.get(SectionTag.ISOLATED, []))
-        if n_iso > 1:
-            raise CorruptStreamError(f"{n_iso} ISOLATED sections (at most one)",
-                                     section="ISOLATED")
-        if n_iso:
+        if _at_most_one(by_tag, SectionTag.ISOLATED):
             mv, off = by_tag[SectionTag.ISOLATED][0]
             self.isolated = read_isolated(mv, self.params.n_frames, self.params.n_vertices,
                                           off)
