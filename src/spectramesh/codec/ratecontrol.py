@@ -78,8 +78,9 @@ class Point:
     bytes: int
     kg: float
     lr: float | None = None
-    build: object = None  # () -> (stream bytes, plan)
+    build: object = None  # () -> (stream bytes, plan, kg, lr) from a full evaluation
     ranks: tuple = ()  # the rank of each cluster
+    cand: object = None  # the candidate that evaluated it
 
     def metric(self, kind: str, fv: int) -> float:
         if kind == "kg":
@@ -373,7 +374,7 @@ class SpectralCandidate(_Candidate):
         else:
             def build():
                 return self.evaluate(step, factor, ranks_t, full=True).build()
-        return Point(step, factor, size, kg, lr, build=build, ranks=ranks_t)
+        return Point(step, factor, size, kg, lr, build=build, ranks=ranks_t, cand=self)
 
 
 def _aim(kind: str, target: float) -> float:
@@ -663,6 +664,17 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                       f"{closest.metric(kind, fv):.4g}", stacklevel=3)
         best = closest
     data, plan, kg, lr = best.build()
+    if not missed and kind != "bpvf" and isinstance(best.cand, SpectralCandidate):
+        # the search estimated the error on a subset of frames: if the full stream is
+        # over the target, step down along the local slope (at most twice)
+        for _ in range(2):
+            m = kg if kind == "kg" else lr
+            if m <= target:
+                break
+            f = (_aim(kind, target) / m) ** (1.0 / _SLOPE[kind])
+            pt2 = best.cand.evaluate(best.step * f, best.factor, best.ranks, full=True)
+            data, plan, kg, lr = pt2.build()
+            best = pt2
     report = {
         "target": {kind: target},
         "target_met": not missed,
