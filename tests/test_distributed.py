@@ -122,6 +122,21 @@ def test_trajectory_tool_and_sent_inputs_match_serial(client, library, tmp_path)
                                                                  tool="vertex")
 
 
+def test_worker_that_sees_another_file_gets_the_bytes(client, library, tmp_path,
+                                                     monkeypatch):
+    """The workers are told (falsely) that they see the inputs as this process does; at
+    the task they find another file there, and the input is sent again as bytes."""
+    d, paths, streams = library
+    good = [p for p in paths if p.name != "broken.npz"]
+    fake = [("file", 1, 1)] * len(good)
+    monkeypatch.setattr(sd, "_fingerprints", lambda ps: fake[:len(ps)])
+    monkeypatch.setattr(client, "run", lambda fn, *a, **k: {"w": fake[:len(a[0])]})
+    res = sd.encode_many(good, tmp_path, client=client, **SMALL)
+    for r in res:
+        assert r.ok and r.sent, r.error
+        assert Path(r.output).read_bytes() == streams[Path(r.input).name]
+
+
 def test_obj_folder_sent_as_animation(client, mesh, tmp_path):
     V, F = mesh
     anim = synthetic.bend_animation(V, F, frames=5, seed=3)

@@ -160,7 +160,8 @@ def run_distributed(args, command: str, jobs: list[Job], *, params: dict | None 
         with connect(args.scheduler) as client:
             info = client.scheduler_info()
             threads = sum(w.get("nthreads", 0) for w in info["workers"].values())
-            say(args, f"spectramesh: {command}: {len(runnable)} inputs on "
+            n = len(runnable)
+            say(args, f"spectramesh: {command}: {n} input{'s' * (n != 1)} on "
                 f"{info.get('address', args.scheduler)} ({len(info['workers'])} workers, "
                 f"{threads} threads)")
             results = run_clips(
