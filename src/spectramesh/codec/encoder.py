@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..animation import Animation
 from ..bitstream import SectionTag, write_container
@@ -436,20 +437,25 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
         n_ghost = ghost_target(p.ghost, animation.n_vertices)
         if n_ghost:  # big meshes: the multi-resolution scheme (codec/ghost.py)
             rest = {k: v for k, v in params.items() if k != "ghost"}
-            data = encode_ghost(animation, n_ghost, stats=stats, workers=workers,
-                                progress=progress, **rest)
+            with threadpool_limits(limits=1):  # (as below: bytes independent of BLAS)
+                data = encode_ghost(animation, n_ghost, stats=stats, workers=workers,
+                                    progress=progress, **rest)
             if stats is not None:
                 stats["ghost"]["auto"] = p.ghost is None
             return data
-    prep = prepare(animation, any_face_order=bool(p.any_face_order))
-    report: dict = {}
-    if p.targets or not (p.fixed or p.tool != "auto"):
-        from .ratecontrol import choose_plan
+    # BLAS on one thread for the whole encode, as in every per-cluster task: rate
+    # control's factorisations round differently on two threads, and the bytes must not
+    # depend on the machine's thread settings (a Dask worker has one BLAS thread).
+    with threadpool_limits(limits=1):
+        prep = prepare(animation, any_face_order=bool(p.any_face_order))
+        report: dict = {}
+        if p.targets or not (p.fixed or p.tool != "auto"):
+            from .ratecontrol import choose_plan
 
-        data, plan, report = choose_plan(prep, p, workers=workers, progress=progress)
-    else:
-        plan = fixed_plan(prep, p)
-        data, report = encode_plan(prep, plan, p, workers=workers, progress=progress)
+            data, plan, report = choose_plan(prep, p, workers=workers, progress=progress)
+        else:
+            plan = fixed_plan(prep, p)
+            data, report = encode_plan(prep, plan, p, workers=workers, progress=progress)
     if stats is not None:
         stats.update(report)
         if report.get("ranks") and plan.rank is None:
