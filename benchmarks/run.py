@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from spectramesh.codec.parallel import child_env
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("SPECTRAMESH_DATA", ROOT.parent / "shared" / "data"))
 OUT = ROOT / "docs" / "benchmarks.md"
@@ -32,6 +34,8 @@ CODEC_RUNS = [
 
 _CHILD = r"""
 import json, resource, sys, time
+from spectramesh.codec.parallel import die_with_parent
+die_with_parent()  # never outlive the benchmark (kill -9 included)
 import numpy as np
 from spectramesh import codec, io, metrics
 from spectramesh.cli import evaluate
@@ -71,7 +75,7 @@ def machine() -> str:
 
 def run_codec(path: Path, clusters, bases) -> dict:
     proc = subprocess.run([sys.executable, "-c", _CHILD, str(path), str(clusters), str(bases)],
-                          capture_output=True, text=True, timeout=3600)
+                          capture_output=True, text=True, timeout=3600, env=child_env())
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
             return json.loads(line[7:])
@@ -123,6 +127,8 @@ RESULTS = ROOT / "docs" / "bench"
 
 _EIGEN_CHILD = r"""
 import json, sys
+from spectramesh.codec.parallel import die_with_parent
+die_with_parent()
 import numpy as np
 from spectramesh.spectral.bench import compare
 d = np.load(sys.argv[1])
@@ -134,7 +140,7 @@ print("RESULT " + json.dumps(compare(V, F, int(sys.argv[2]))))
 
 def run_eigen(path: Path, k: int) -> dict:
     proc = subprocess.run([sys.executable, "-c", _EIGEN_CHILD, str(path), str(k)],
-                          capture_output=True, text=True, timeout=3600)
+                          capture_output=True, text=True, timeout=3600, env=child_env())
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
             return json.loads(line[7:])

@@ -507,7 +507,9 @@ def _limit_memory(mb: int) -> None:
 def _worker(case_seconds: float, memory_mb: int) -> int:
     """Read length-prefixed cases on stdin, answer one JSON line per case on stdout."""
     import spectramesh.codec  # noqa: F401 - import (and its memory) before the limit
+    from spectramesh.codec.parallel import die_with_parent
 
+    die_with_parent()  # a killed driver leaves no worker behind
     _limit_memory(memory_mb)
 
     def on_alarm(signum, frame):
@@ -540,8 +542,10 @@ class _Runner:
         self.proc: subprocess.Popen | None = None
 
     def _start(self) -> None:
-        env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
-                   MKL_NUM_THREADS="1", PYTHONWARNINGS="ignore")
+        from spectramesh.codec.parallel import child_env
+
+        env = child_env(dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+                             MKL_NUM_THREADS="1", PYTHONWARNINGS="ignore"))
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "spectramesh.fuzz", "--worker",
              "--case-seconds", str(self.case_seconds), "--memory-mb", str(self.memory_mb)],

@@ -102,7 +102,9 @@ def plan(inputs, *, quick: bool = False, codecs=None, keep_dir=None,
 def _worker_env() -> dict:
     import spectramesh
 
-    env = dict(os.environ)
+    from ..codec.parallel import child_env
+
+    env = child_env()  # the worker ends with this process (kill -9 included)
     src = str(Path(spectramesh.__file__).resolve().parents[1])
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     return env

@@ -4,17 +4,34 @@ Clusters share nothing once the key-frames are decoded, so encoder and decoder h
 to worker processes. Every task runs with BLAS pinned to one thread, in the serial path
 too: a matrix product's rounding depends on how BLAS splits it over threads, and the
 encoder's bytes must not depend on how many workers made them.
+
+Worker processes never outlive the process that started them, however it ends (an
+exception, Ctrl-C, SIGTERM, or ``kill -9`` and the OOM killer, which run no clean-up):
+see :func:`die_with_parent`, which the benchmark's and the fuzzer's worker processes use
+too.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import multiprocessing as mp
 import os
 import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
 from threadpoolctl import threadpool_limits
+
+#: Environment variable naming the parent's pid for worker processes started with
+#: :mod:`subprocess` (see :func:`child_env`), so that a worker started after its parent
+#: already died notices it.
+PARENT_PID_ENV = "SPECTRAMESH_PARENT_PID"
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+_POLL_SECONDS = 0.5
 
 
 def default_workers(n_tasks: int) -> int:
@@ -26,10 +43,112 @@ def default_workers(n_tasks: int) -> int:
     return max(1, min(cores, n_tasks))
 
 
-def _ignore_sigint() -> None:
-    """Worker initializer: Ctrl-C goes to the parent, which stops the workers itself
-    (otherwise each worker prints its own KeyboardInterrupt traceback)."""
+def child_env(env: dict | None = None) -> dict:
+    """Return ``env`` (default: this process's environment) with :data:`PARENT_PID_ENV`
+    set to this process, for a worker that calls :func:`die_with_parent`."""
+    out = dict(os.environ if env is None else env)
+    out[PARENT_PID_ENV] = str(os.getpid())
+    return out
+
+
+def _end_self() -> None:
+    if hasattr(signal, "SIGKILL"):
+        os.kill(os.getpid(), signal.SIGKILL)
+    os._exit(1)
+
+
+def _set_pdeathsig() -> bool:
+    """Linux: have the kernel send SIGKILL when the parent ends; False where unavailable."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch(wait: Callable[[], None]) -> None:
+    def run():
+        wait()
+        _end_self()
+
+    threading.Thread(target=run, name="spectramesh-parent-watch", daemon=True).start()
+
+
+def _parent_waiter(parent_pid: int | None) -> Callable[[], None] | None:
+    """A blocking call that returns when the parent has ended, or None."""
+    parent = mp.parent_process()
+    if parent is not None and getattr(parent, "sentinel", None) is not None:
+        from multiprocessing.connection import wait as mp_wait
+
+        sentinel = parent.sentinel
+        return lambda: mp_wait([sentinel])
+    if parent_pid is None:
+        return None
+    if os.name == "nt":  # pragma: no cover - Windows: wait on a process handle
+        k32 = ctypes.windll.kernel32
+        handle = k32.OpenProcess(0x00100000, False, int(parent_pid))  # SYNCHRONIZE
+        if not handle:
+            return lambda: None  # already gone
+        return lambda: k32.WaitForSingleObject(handle, 0xFFFFFFFF)
+
+    def poll():  # POSIX: an orphan is re-parented (to init or a sub-reaper)
+        while os.getppid() == parent_pid:
+            time.sleep(_POLL_SECONDS)
+
+    return poll
+
+
+def die_with_parent(parent_pid: int | None = None, *, use_prctl: bool = True) -> str:
+    """Make this process end when its parent ends, however the parent ends.
+
+    On Linux the kernel sends SIGKILL at the parent's death (``prctl(PR_SET_PDEATHSIG)``,
+    through ctypes): immediate, and it works while this process is busy in C code.
+    Elsewhere (or when ``use_prctl`` is false) a daemon thread waits on the parent's
+    multiprocessing sentinel, or polls the parent pid, and kills this process.
+
+    Parameters
+    ----------
+    parent_pid : int, optional
+        The pid the parent had when it started this process (default:
+        :data:`PARENT_PID_ENV` when set); a process whose parent already ended before
+        this call ends at once.
+    use_prctl : bool
+        Use the Linux parent-death signal where available (tests turn it off to exercise
+        the portable watch).
+
+    Returns
+    -------
+    str
+        The mechanism: ``"prctl"``, ``"watch"``, or ``"none"`` (nothing to watch).
+
+    Notes
+    -----
+    Linux sends the signal when the *thread* that started this process ends; the pools
+    here are started and shut down within one call, so that thread outlives them.
+    """
+    if parent_pid is None and os.environ.get(PARENT_PID_ENV, "").isdigit():
+        parent_pid = int(os.environ[PARENT_PID_ENV])
+    how = "none"
+    if use_prctl and _set_pdeathsig():
+        how = "prctl"
+    else:
+        waiter = _parent_waiter(parent_pid)
+        if waiter is not None:
+            _watch(waiter)
+            how = "watch"
+    if parent_pid is not None and os.name != "nt" and os.getppid() != parent_pid:
+        _end_self()  # the parent ended before the signal was armed
+    return how
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Worker initializer: end with the parent; and Ctrl-C goes to the parent, which
+    stops the workers itself (otherwise each worker prints its own KeyboardInterrupt
+    traceback)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent_pid)
 
 
 def _pinned(fn: Callable, args: tuple):
@@ -64,7 +183,7 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple], workers: int | None = None,
     # fork is fastest where it is safe (Linux); elsewhere spawn re-imports the package.
     method = "fork" if "fork" in mp.get_all_start_methods() and os.name == "posix" else "spawn"
     pool = ProcessPoolExecutor(max_workers=min(workers, n), mp_context=mp.get_context(method),
-                               initializer=_ignore_sigint)
+                               initializer=_worker_init, initargs=(os.getpid(),))
     try:
         futures = [pool.submit(_pinned, fn, t) for t in tasks]
         out = []
