@@ -1,7 +1,8 @@
 """The ``spectramesh`` command line.
 
 Every failure is one line on stderr and a distinct exit code (see
-:mod:`spectramesh.errors`): 2 usage, 3 bad input, 4 corrupt stream, 1 internal.
+:mod:`spectramesh.errors`): 2 usage, 3 bad input, 4 corrupt stream, 5 environment (out of
+space, permission denied, ...), 6 stream beyond a decoder limit, 1 internal.
 ``--debug`` shows the traceback.
 """
 
@@ -9,7 +10,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -17,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .errors import SpectrameshError, UsageError
+from .errors import EnvironmentFault, SpectrameshError, UsageError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -266,10 +269,21 @@ def _add_codec_commands(sub) -> None:
     bench_cli.register(sub)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM (a job scheduler, ``kill``): unwound like Ctrl-C, so partial output goes."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code."""
     argv = sys.argv[1:] if argv is None else argv
     debug = "--debug" in argv
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -282,17 +296,29 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"spectramesh: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except _Terminated:
+        print("spectramesh: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print("spectramesh: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
-    except Exception as exc:  # a bug: one line unless --debug
+    except Exception as exc:
         if debug:
             traceback.print_exc()
+        if isinstance(exc, OSError) and exc.errno is not None:
+            # The system refused something no reader or writer wrapped: not a bug.
+            fault = EnvironmentFault(exc.filename or "(file unknown)", exc, "access")
+            print(f"spectramesh: error: {fault}", file=sys.stderr)
+            return fault.exit_code
+        # a bug: one line unless --debug
         print(f"spectramesh: internal error: {type(exc).__name__}: {exc} "
               "(run with --debug for the traceback)", file=sys.stderr)
         return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -10,10 +10,17 @@ code   meaning
 2      usage error (bad arguments, output exists without --force)
 3      bad input (unreadable or invalid mesh / animation)
 4      corrupt or unsupported stream (``.smsh``)
+5      environment: out of space, permission denied, read-only file
+       system, an input that vanished or cannot be read (I/O error)
+6      stream refused by a decoder limit (``--max-memory``,
+       ``--max-vertices``; see :mod:`spectramesh.codec.limits`)
 =====  ==========================================================
 """
 
 from __future__ import annotations
+
+import errno
+import os
 
 
 class SpectrameshError(Exception):
@@ -117,3 +124,74 @@ class CorruptStreamError(FormatError):
 
 class TrailingBytesError(FormatError):
     """Bytes follow the last section of the stream."""
+
+
+class DecodeLimitError(FormatError):
+    """A stream asks for more than the decoder's limits allow (a decompression bomb, or
+    a large animation the caller has to allow explicitly).
+
+    Not a sign of damage: the same stream decodes with raised limits
+    (:class:`~spectramesh.codec.limits.DecodeLimits`, ``--max-memory``).
+    """
+
+    exit_code = 6
+
+
+# --------------------------------------------------------------------------- environment
+
+
+class EnvironmentFault(SpectrameshError, OSError):
+    """The system refused an input or output: out of space, permission denied, read-only
+    file system, an input that vanished while it was read, an I/O error.
+
+    Not a bug of spectramesh and not bad input: the same command succeeds once the
+    environment is fixed. Also an :class:`OSError`, with ``errno``, ``strerror`` and
+    ``filename`` set, so callers that handle OSError keep working.
+
+    Parameters
+    ----------
+    path : path-like
+        The file concerned.
+    cause : OSError
+        What the system said.
+    action : str
+        ``"read"`` or ``"write"``.
+    """
+
+    exit_code = 5
+
+    def __init__(self, path, cause: OSError, action: str = "write"):
+        code = cause.errno
+        name = errno.errorcode.get(code, "") if code is not None else ""
+        why = cause.strerror or str(cause) or type(cause).__name__
+        if code == errno.ENOENT and action == "read":
+            why = "it vanished while it was being read"
+        tail = "; nothing was written" if action == "write" else ""
+        OSError.__init__(self, code, why, os.fspath(path))
+        self.message = (f"{os.fspath(path)}: cannot {action}: {why[:1].lower()}{why[1:]}"
+                        f"{f' ({name})' if name else ''}{tail}")
+        self.action = action
+
+    def __str__(self) -> str:
+        return self.message
+
+    def __reduce__(self):  # picklable across worker processes, like OSError
+        return (_rebuild_fault, (self.filename, self.errno, self.strerror, self.action))
+
+
+def _rebuild_fault(path, code, why, action):
+    return EnvironmentFault(path, OSError(code, why), action)
+
+
+def fault_from_oserror(path, exc: OSError, action: str) -> SpectrameshError:
+    """Return the spectramesh error for ``exc``, met reading or writing ``path``.
+
+    A folder where a file is expected is a usage (write) or input (read) error;
+    everything else the system refuses is an :class:`EnvironmentFault`.
+    """
+    if isinstance(exc, SpectrameshError):
+        return exc
+    if exc.errno == errno.EISDIR:
+        return (UnreadableFileError if action == "read" else UsageError)(
+            f"{os.fspath(path)}: is a folder, not a file")
+    return EnvironmentFault(path, exc, action)

@@ -24,19 +24,21 @@ import os
 from pathlib import Path
 
 from ..animation import Animation
-from ..errors import UnreadableFileError, UnsupportedFormatError
+from ..errors import UnreadableFileError, UnsupportedFormatError, fault_from_oserror
 from ._atomic import atomic_path
 
-# format name -> (module, reader, writer, output is a folder)
+# format name -> (module, reader, writer, output is a folder, writer takes any path: it
+# opens it and writes bytes, choosing the encoding by ``name=`` rather than the path, so
+# that the output can be an unnamed file while it is written; see _atomic)
 _FORMATS = {
-    "npz": ("npz", "read_npz", "write_npz", False),
-    "objseq": ("obj", "read_obj_sequence", "write_obj_sequence", True),
-    "objtar": ("obj", "read_obj_sequence", "write_obj_archive", False),
-    "obj": ("obj", "read_obj_sequence", "write_obj_sequence", False),
-    "pc2": ("pointcache", "read_pc2", "write_pc2", False),
-    "mdd": ("pointcache", "read_mdd", "write_mdd", False),
-    "gltf": ("gltf", "read_gltf", "write_gltf", False),
-    "usd": ("usd", "read_usd", "write_usd", False),
+    "npz": ("npz", "read_npz", "write_npz", False, True),
+    "objseq": ("obj", "read_obj_sequence", "write_obj_sequence", True, False),
+    "objtar": ("obj", "read_obj_sequence", "write_obj_archive", False, True),
+    "obj": ("obj", "read_obj_sequence", "write_obj_sequence", False, False),
+    "pc2": ("pointcache", "read_pc2", "write_pc2", False, True),
+    "mdd": ("pointcache", "read_mdd", "write_mdd", False, True),
+    "gltf": ("gltf", "read_gltf", "write_gltf", False, True),
+    "usd": ("usd", "read_usd", "write_usd", False, False),
 }
 
 _SUFFIXES = {
@@ -83,7 +85,7 @@ def format_of(path: str | os.PathLike, *, for_writing: bool = False) -> str:
 
 
 def _handler(fmt: str, which: int):
-    module, reader, writer, _ = _FORMATS[fmt]
+    module, reader, writer = _FORMATS[fmt][:3]
     mod = importlib.import_module(f"{__name__}.{module}")
     return getattr(mod, reader if which == 0 else writer)
 
@@ -103,11 +105,22 @@ def read(path: str | os.PathLike, **options) -> Animation:
     -------
     Animation
         ``vertices (F,V,3) float64``, ``faces (T,3) int64``.
+
+    Raises
+    ------
+    InputError
+        (subclasses) a missing file, or one that is not a valid animation.
+    EnvironmentFault
+        The system refused the read: permission denied, an I/O error, a file that
+        vanished while it was read.
     """
     fmt = format_of(path)
     if fmt not in ("objseq",) and not Path(path).exists():
         raise UnreadableFileError(f"{path}: no such file")
-    return _handler(fmt, 0)(path, **options)
+    try:
+        return _handler(fmt, 0)(path, **options)
+    except OSError as exc:  # what a reader did not turn into an InputError itself
+        raise fault_from_oserror(getattr(exc, "filename", None) or path, exc, "read") from exc
 
 
 def write(path: str | os.PathLike, animation: Animation, *, force: bool = False, **options) -> None:
@@ -120,14 +133,23 @@ def write(path: str | os.PathLike, animation: Animation, *, force: bool = False,
     animation : Animation
     force : bool
         Overwrite an existing output (else :class:`~spectramesh.errors.OutputExistsError`).
+
+    Raises
+    ------
+    OutputExistsError, UsageError
+    EnvironmentFault
+        Out of space, permission denied, read-only file system: nothing is left behind
+        and an existing output is unchanged.
     """
     fmt = format_of(path, for_writing=True)
-    directory = _FORMATS[fmt][3]
+    directory, unnamed = _FORMATS[fmt][3:5]
     if fmt in ("pc2", "mdd"):
         # Point caches may write a companion mesh beside the real target name.
         options.setdefault("mesh_path", Path(path).with_suffix(".obj"))
         options.setdefault("force", force)
-    with atomic_path(path, force=force, directory=directory) as tmp:
+    if unnamed:
+        options.setdefault("name", Path(path).name)
+    with atomic_path(path, force=force, directory=directory, unnamed=unnamed) as tmp:
         _handler(fmt, 1)(tmp, animation, **options)
 
 

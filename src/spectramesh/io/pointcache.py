@@ -266,10 +266,16 @@ def _write_cache(path, header: bytes, X: np.ndarray, animation: Animation, write
             mesh_path = path.with_name((m["stem"] if m else path.stem) + ".obj")
         from . import write  # late: the dispatcher imports this module
 
+        existed = Path(mesh_path).exists()
         write(mesh_path, Animation(animation.vertices[:1], animation.faces), force=force)
-    with open(path, "wb") as fh:
-        fh.write(header)
-        fh.write(np.ascontiguousarray(X).tobytes())
+    try:
+        with open(path, "wb") as fh:
+            fh.write(header)
+            fh.write(np.ascontiguousarray(X).tobytes())
+    except BaseException:
+        if write_mesh and not existed:  # leave nothing behind: the cache was not written
+            Path(mesh_path).unlink(missing_ok=True)
+        raise
 
 
 __all__ = ["read_pc2", "read_mdd", "write_pc2", "write_mdd", "PC2_DEFAULT_FPS"]
