@@ -79,11 +79,12 @@ HOSTILE = hostile_animations()
 def encode_decode(anim: Animation, **params):
     """Encode and decode; return ``(stream, decoded)`` or None for a clean InputError."""
     params = {"clusters": 2, "bases": 40, "workers": 1, **params}
+    stats = params.pop("stats", None)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # bases clamped: documented
             warnings.simplefilter("error", RuntimeWarning)  # overflow, 0/0: never
-            data = spectramesh.encode(anim, **params)
+            data = spectramesh.encode(anim, stats=stats, **params)
             out = spectramesh.decode(data, workers=1)
     except InputError as exc:
         assert str(exc), "an InputError must say what is wrong"
@@ -132,20 +133,99 @@ def test_one_triangle_one_frame():
         check_quality(anim, res[1])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known limitation: a component 1000x smaller than the rest decodes with ~5 % RMS error "
-    "(finer key-frame bits do not help: the cause is in the basis or the transfer of the "
-    "tiny part; open, see docs/robustness.md)"))
-def test_components_of_very_different_sizes():
+def _components_of_very_different_sizes() -> tuple[Animation, np.ndarray]:
+    """A unit sphere, a sphere 1000x smaller and a triangle 1000x smaller; the component
+    of each vertex."""
     V, F = _sphere()
     V2, F2 = synthetic.icosphere(2)
     n2, n1 = len(V2), len(V)
     Vc = np.vstack([V2, V * 1e-3 + [3, 0, 0], [[5, 0, 0], [5.001, 0, 0], [5, 0.001, 0]]])
     Fc = np.vstack([F2, F + n2, [[n2 + n1, n2 + n1 + 1, n2 + n1 + 2]]])
-    anim = _bend(Vc, Fc)
-    res = encode_decode(anim, bases=12)
-    if res is not None:
-        check_quality(anim, res[1])
+    return _bend(Vc, Fc), np.r_[np.zeros(n2), np.ones(n1), np.full(3, 2)].astype(int)
+
+
+def test_components_of_very_different_sizes():
+    """Once 5 % RMS (33 % on the small sphere): the key-frame grid (11 bits) flattened the
+    small parts and their translations were quantised in an area-weighted basis; see
+    codec/components.py. Every part is now as precise as the rest."""
+    anim, comp = _components_of_very_different_sizes()
+    stats: dict = {}
+    with pytest.warns(UserWarning, match="keyframe_bits raised from 11 to 14: a component of 3"):
+        data = spectramesh.encode(anim, clusters=2, bases=12, workers=1, stats=stats)
+    assert stats["keyframe_bits"] == 14
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        out = spectramesh.decode(data, workers=1)
+    check_quality(anim, out)
+    err = np.linalg.norm(out.vertices - anim.vertices, axis=2)
+    diag = metrics.bbox_diagonal(anim.vertices)
+    for c in range(3):  # each part within the error of the whole, not just on average
+        assert err[:, comp == c].max() < 0.2 * MAX_LIMIT / 100 * diag, c
+
+
+def test_vertex_merged_into_its_neighbours_keeps_its_place():
+    """A vertex whose ring lies within one grid step (a tiny fan) lost its stiffness to
+    the key-frame grid and decoded 26 % of the diagonal away without deformation
+    transfer, 2 % with it; the encoder now moves a vertex of the fan by one step."""
+    from spectramesh.codec.params import DecoderFlags
+
+    V, F = synthetic.icosphere(3)
+    ring = np.unique(F[(F == 0).any(axis=1)])
+    V = V.copy()
+    V[ring] = V[0] + (V[ring] - V[0]) * 1e-3
+    anim = _bend(V, F)
+    for flags in (DecoderFlags.NONE, None):
+        extra = {} if flags is None else {"decoder": flags}
+        data, out = encode_decode(anim, **extra)
+        check_quality(anim, out)
+
+
+def test_separate_merged_vertices_keeps_the_grid():
+    """Only vertices that would lose their stiffness move, by one grid step, and the
+    key-frame grid (origin, step) is unchanged; nothing moves on an ordinary mesh."""
+    from spectramesh.codec.components import _active, separate_merged_vertices
+    from spectramesh.coding.keyframes import _quantize, quantization_grid
+
+    V, F = synthetic.bumpy_sphere(2)
+    assert separate_merged_vertices(V[None], F, 11) is not None
+    assert np.array_equal(separate_merged_vertices(V[None], F, 11)[0], V)
+    ring = np.unique(F[(F == 5).any(axis=1)])
+    W = V.copy()
+    W[ring] = W[5] + (W[ring] - W[5]) * 1e-4
+    out = separate_merged_vertices(W[None], F, 11)[0]
+    origin, step = quantization_grid(W[None], 11)
+    assert np.allclose(quantization_grid(out[None], 11)[0], origin)
+    assert quantization_grid(out[None], 11)[1] == step
+    q_in, q_out = _quantize(W, origin, step, 11), _quantize(out, origin, step, 11)
+    moved = (q_in != q_out).any(axis=1)
+    assert 0 < moved.sum() <= ring.size and np.abs(q_in - q_out).max() == 1
+    assert set(np.flatnonzero(moved)) <= set(ring)
+    assert _active(out, F).all() and not _active(q_in * step + origin, F).all()
+
+
+def test_null_band_changes_nothing_without_small_components():
+    from spectramesh.codec.components import null_band
+    from spectramesh.coding.coefficients import default_bands, default_steps
+    from spectramesh.spectral import SpectralBasis
+
+    V, F = _sphere()
+    for Vx, Fx in ((V, F), (np.vstack([V, V + 3]), np.vstack([F, F + len(V)]))):
+        basis = SpectralBasis(Vx, Fx, 20)
+        bands = default_bands(basis.k)
+        steps = default_steps(1e-3, bands)
+        b2, s2 = null_band(basis, bands, steps)
+        assert np.array_equal(b2, bands) and np.array_equal(s2, steps)
+    # A component of a millionth of the area: its null mode gets a band and a step
+    # sqrt(k a / A) times finer; the other bands keep theirs.
+    Vs = np.vstack([V, V * 1e-3 + 3])
+    basis = SpectralBasis(Vs, np.vstack([F, F + len(V)]), 20)
+    bands = default_bands(basis.k)
+    steps = default_steps(1e-3, bands)
+    b2, s2 = null_band(basis, bands, steps)
+    assert b2[0] == 0 and b2[-1] == basis.k and np.all(np.diff(b2) >= 1)
+    assert b2[1] == 1 and b2[2] == 2 and s2[0] == steps[0]
+    assert np.isclose(s2[1], steps[0] * np.sqrt(basis.k * 1e-6), rtol=0.05)
+    assert np.array_equal(s2[-(len(steps) - 1):], steps[1:])
 
 
 def test_far_from_the_origin():

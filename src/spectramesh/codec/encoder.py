@@ -3,6 +3,8 @@ piece-wise manifold-harmonic bases and closed-loop coefficient coding."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ..animation import Animation
@@ -16,6 +18,7 @@ from ..errors import InputError
 from ..geometry.rigid import align_frames, encode_motion, rigid_alignment
 from ..spectral import EigenSolverError, SpectralBasis
 from ..transfer import DeformationTransfer
+from .components import keyframe_bits, null_band, separate_merged_vertices
 from .isolated import isolated_vertices, write_isolated
 from .metadata import write_metadata
 from .parallel import run_tasks
@@ -84,6 +87,7 @@ def encode_cluster(K, F, Y, k_req: int, mass: str, coef_step: float, tilt: float
     diag = float(np.linalg.norm(np.ptp(K[used], axis=0))) or 1.0
     scale = coef_step * diag * np.sqrt(max(surface_area(K, F), 1e-300))
     steps = default_steps(scale, bands, tilt=tilt)
+    bands, steps = null_band(basis, bands, steps)  # small components: components.py
     payload, C_hat = encode_cluster_coefficients(C, C_key, steps, bands)
     flags = DecoderFlags(decoder)
     transfer = None
@@ -163,7 +167,12 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
 
     # 3. Static coding of the connectivity and the key-frames; decoded again (closed loop).
     conn_bytes = encode_connectivity(F, n)
-    key_bytes, K_hat = encode_keyframes(keys, F, bits=p.keyframe_bits)
+    # Small components and merged vertices must survive the grid: see components.py.
+    bits, why = keyframe_bits(keys, F, p.keyframe_bits)
+    if why:
+        warnings.warn(why, UserWarning, stacklevel=2)
+    keys = separate_merged_vertices(keys, F, bits)
+    key_bytes, K_hat = encode_keyframes(keys, F, bits=bits)
 
     # 4. Per cluster: the canonical basis of the decoded key-frame, coefficients coded.
     k_req = default_bases(n) if p.bases is None else int(p.bases)
@@ -214,6 +223,7 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
     if stats is not None:
         stats.update(
             clusters=J, bases=ks, bases_requested=k_req, medoids=clustering.medoids.tolist(),
+            keyframe_bits=bits,
             encode_s=time.perf_counter() - t_start, bytes=len(data),
         )
     return data
