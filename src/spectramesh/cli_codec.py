@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import UnreadableFileError, UsageError
+from .errors import UnreadableFileError, UsageError, fault_from_oserror
 
 
 def register(sub) -> None:
@@ -40,14 +40,24 @@ def register(sub) -> None:
     s.add_argument("-f", "--force", action="store_true", help="overwrite the output")
     s.add_argument("--frames", metavar="A:B",
                    help="decode only frames A..B-1 (Python slice syntax, e.g. 10:20, :5, -3:)")
+    s.add_argument("--max-vertices", type=int, metavar="N",
+                   help="refuse streams of more vertices (default 4194304)")
+    s.add_argument("--max-memory", metavar="SIZE",
+                   help="refuse streams whose decode would need more memory, e.g. 8G, "
+                   "512M (default 4G; also bounds vertices x bases and frames x vertices)")
+    s.add_argument("--no-limits", action="store_true",
+                   help="no decoder limits at all (trusted streams only)")
     s.set_defaults(func=_cmd_decode)
 
 
 def _read_stream(path: str) -> bytes:
+    p = Path(path)
+    if not p.exists():
+        raise UnreadableFileError(f"{path}: no such file")
     try:
-        return Path(path).read_bytes()
-    except OSError as exc:
-        raise UnreadableFileError(f"{path}: {exc.strerror or exc}") from None
+        return p.read_bytes()
+    except OSError as exc:  # permission denied, an I/O error, a file that vanished
+        raise fault_from_oserror(path, exc, "read") from None
 
 
 def _parse_frames(text: str) -> slice:
@@ -67,23 +77,24 @@ def _parse_frames(text: str) -> slice:
 def _cmd_encode(args) -> int:
     from . import codec, io
     from .cli import _read_options
-    from .io._atomic import atomic_path
+    from .io._atomic import check_output, write_bytes
 
     params = {"keyframe": args.keyframe}
     for name in ("clusters", "bases", "keyframe_bits", "coef_step", "step_tilt"):
         v = getattr(args, name)
         if v is not None:
             params[name] = v
+    # Refuse early, before minutes of encoding, an output that exists or cannot be
+    # written; the output file itself is created only when the stream is ready.
+    check_output(args.output, force=args.force)
     t0 = time.perf_counter()
     anim = io.read(args.input, **_read_options(args))
     t_read = time.perf_counter() - t0
-    # Refuse early, before minutes of encoding, when the output exists.
-    with atomic_path(args.output, force=args.force) as tmp:
-        t0 = time.perf_counter()
-        stats: dict = {}
-        data = codec.encode(anim, progress=not args.quiet, stats=stats, **params)
-        t_enc = time.perf_counter() - t0
-        tmp.write_bytes(data)
+    t0 = time.perf_counter()
+    stats: dict = {}
+    data = codec.encode(anim, progress=not args.quiet, stats=stats, **params)
+    t_enc = time.perf_counter() - t0
+    write_bytes(args.output, data, force=args.force)
     if not args.quiet:
         bpvf = 8.0 * len(data) / (anim.n_frames * anim.n_vertices)
         print(f"{args.output}: {len(data)} bytes, {bpvf:.3f} bpvf, {stats['clusters']} "
@@ -95,11 +106,18 @@ def _cmd_encode(args) -> int:
 
 def _cmd_decode(args) -> int:
     from . import codec, io
+    from .codec.limits import DecodeLimits
+    from .io._atomic import check_output
 
+    limits = DecodeLimits.unlimited() if args.no_limits else None
     data = _read_stream(args.input)
     frames = _parse_frames(args.frames) if args.frames else None
+    # Refuse an output that exists or cannot be written before decoding.
+    check_output(args.output, force=args.force,
+                 directory=io.format_of(args.output, for_writing=True) == "objseq")
     t0 = time.perf_counter()
-    anim = codec.decode(data, frames=frames, progress=not args.quiet)
+    anim = codec.decode(data, frames=frames, progress=not args.quiet, limits=limits,
+                        max_vertices=args.max_vertices, max_memory=args.max_memory)
     t_dec = time.perf_counter() - t0
     io.write(args.output, anim, force=args.force)
     if not args.quiet:

@@ -12,13 +12,20 @@ from ..bitstream import SectionTag, read_container
 from ..coding.coefficients import decode_cluster_coefficients
 from ..coding.connectivity import decode_connectivity
 from ..coding.keyframes import decode_keyframes
-from ..errors import CorruptStreamError, FormatError, SpectrameshError, UsageError
+from ..errors import (
+    CorruptStreamError,
+    DecodeLimitError,
+    FormatError,
+    SpectrameshError,
+    UsageError,
+)
 from ..geometry.rigid import apply_rigid, decode_motion
 from ..spectral import SpectralBasis
 from ..transfer import DeformationTransfer
 from .isolated import isolated_vertices, read_isolated
+from .limits import DecodeLimits, check_limits, decode_cost, resolve_limits
 from .metadata import read_metadata
-from .parallel import run_tasks
+from .parallel import default_workers, run_tasks
 from .params import (
     ClusterInfo,
     DecoderFlags,
@@ -105,12 +112,19 @@ class Decoder:
 
     Parameters
     ----------
-    data : bytes-like
-        A ``.smsh`` stream.
+    data : bytes-like or ParsedStream
+        A ``.smsh`` stream (checked against ``limits`` for its mesh and bases before
+        anything is decoded), or a stream already parsed and checked.
+    limits : DecodeLimits, optional
+        Default :class:`~spectramesh.codec.limits.DecodeLimits`.
     """
 
-    def __init__(self, data):
-        self.stream = ParsedStream(data)
+    def __init__(self, data, *, limits: DecodeLimits | None = None):
+        if isinstance(data, ParsedStream):
+            self.stream = data
+        else:
+            self.stream = ParsedStream(data)
+            check_limits(self.stream, limits, np.zeros(0, dtype=np.int64))
         p = self.stream.params
         mv, off = self.stream.section(SectionTag.CONNECTIVITY)
         self.faces = decode_connectivity(mv, n_vertices=p.n_vertices, n_faces=p.n_faces)
@@ -263,7 +277,9 @@ def _frame_selection(frames, n_frames: int) -> np.ndarray:
 
 
 def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool = False,
-           workers: int | None = None) -> Animation:
+           workers: int | None = None, limits: DecodeLimits | None = None,
+           max_vertices: int | None = None, max_memory: int | str | None = None
+           ) -> Animation:
     """Decompress a ``.smsh`` stream, or only some of its frames.
 
     Parameters
@@ -276,8 +292,16 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
     progress : bool
         Show a progress bar over the clusters.
     workers : int, optional
-        Processes for the per-cluster work (default: the usable cores); the result is
-        the same whatever the count.
+        Processes for the per-cluster work (default: the usable cores, fewer when
+        ``max_memory`` needs it); the result is the same whatever the count.
+    limits : DecodeLimits, optional
+        What the stream may ask for (default: :class:`~spectramesh.codec.limits.
+        DecodeLimits`, safe for untrusted streams; ``DecodeLimits.unlimited()`` for
+        none).
+    max_vertices, max_memory : optional
+        Replace these fields of ``limits``; ``max_memory`` in bytes or as a size
+        (``"8G"``), and raising it raises the vertices x bases and frames x vertices
+        limits with it.
 
     Returns
     -------
@@ -287,13 +311,21 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
 
     Raises
     ------
+    DecodeLimitError
+        The stream asks for more than ``limits`` allow (checked before any expensive
+        step); the message names the limit to raise.
     FormatError
         (subclasses only) for a stream that is truncated, damaged, of an unsupported
         version, or otherwise not one this library writes.
     """
-    dec = _guard(Decoder, data)
-    p = dec.params
+    lim = resolve_limits(limits, max_vertices=max_vertices, max_memory=max_memory)
+    stream = _guard(ParsedStream, data)
+    p = stream.params
     sel = _frame_selection(frames, p.n_frames)
+    n_jobs = len(np.unique(stream.labels[sel])) if sel.size else 1
+    cost = check_limits(stream, lim, sel, default_workers(n_jobs) if workers is None
+                        else max(1, int(workers)))
+    dec = _guard(Decoder, stream)
     want = np.unique(sel)
     X = np.empty((p.n_frames, p.n_vertices, 3)) if frames is None else {}
     labels = dec.stream.labels
@@ -306,7 +338,8 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
         bar = tqdm(desc="decode", total=len(jobs), leave=False, unit="cluster")
     tasks = [dec.cluster_task(j) + ((None if frames is None else want[labels[want] == j]),)
              for j in jobs]
-    results = run_tasks(_guarded_cluster, tasks, workers, progress=bar.update if bar else None)
+    results = run_tasks(_guarded_cluster, tasks, cost.workers,
+                        progress=bar.update if bar else None)
     if bar:
         bar.close()
     if frames is None:
@@ -330,7 +363,9 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
 
 
 def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
-                  max_states: int = 1) -> Iterator[tuple[int, np.ndarray]]:
+                  max_states: int = 1, limits: DecodeLimits | None = None,
+                  max_vertices: int | None = None, max_memory: int | str | None = None
+                  ) -> Iterator[tuple[int, np.ndarray]]:
     """Yield decoded frames one at a time, in order, for streaming playback.
 
     Memory stays bounded by ``max_states`` clusters' decoding state (a basis, its
@@ -347,6 +382,9 @@ def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
         The frames to yield, in the order given (default: all, in time order).
     max_states : int
         Cluster states kept at once (least recently used is dropped), at least 1.
+    limits, max_vertices, max_memory : optional
+        As for :func:`decode` (the memory estimate counts ``max_states`` states and
+        one frame at a time).
 
     Yields
     ------
@@ -357,10 +395,13 @@ def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
     """
     from collections import OrderedDict
 
-    dec = _guard(Decoder, data)
-    p = dec.params
+    lim = resolve_limits(limits, max_vertices=max_vertices, max_memory=max_memory)
+    stream = _guard(ParsedStream, data)
+    p = stream.params
     sel = _frame_selection(frames, p.n_frames)
     max_states = max(1, int(max_states))
+    check_limits(stream, lim, sel, max_states, streaming=True)  # max_states held at once
+    dec = _guard(Decoder, stream)
     states: OrderedDict[int, ClusterState] = OrderedDict()
     labels = dec.stream.labels
     iso = dec.stream.isolated
@@ -386,12 +427,16 @@ def stream_info(data: bytes | bytearray | memoryview) -> dict:
     Returns
     -------
     dict
-        JSON-ready: version, counts, clusters (frames, basis size, steps), and per
-        section its bytes and bits per vertex per frame.
+        JSON-ready: version, counts, clusters (frames, basis size, steps), per section
+        its bytes and bits per vertex per frame, and ``decode_cost``: what a full decode
+        with one worker takes (:class:`~spectramesh.codec.limits.DecodeCost`: vertices x
+        bases, frames x vertices, estimated memory in bytes) and whether the default
+        limits allow it.
     """
     s = ParsedStream(data)
     p = s.params
-    total = len(data)
+    total = len(memoryview(data).cast("B"))
+    cost = decode_cost(s)
     fv = p.n_frames * p.n_vertices
     sizes = s.section_sizes()
     overhead = total - sum(sizes.values())
@@ -416,4 +461,13 @@ def stream_info(data: bytes | bytearray | memoryview) -> dict:
             for c in s.clusters
         ],
         "sections": budget,
+        "decode_cost": dict(cost.as_dict(), within_default_limits=_within_defaults(s)),
     }
+
+
+def _within_defaults(stream: ParsedStream) -> bool:
+    try:
+        check_limits(stream, None)
+    except DecodeLimitError:
+        return False
+    return True
