@@ -329,11 +329,7 @@ class _Document:
             except (binascii.Error, ValueError) as exc:
                 raise self.fail(f"buffer {index}: bad base64 data ({exc})") from None
         else:
-            file = self.path.parent / urllib.parse.unquote(uri)
-            try:
-                data = file.read_bytes()
-            except OSError:
-                raise self.fail(f"buffer {index} refers to {uri!r}, which is missing") from None
+            data = self.external(index, uri)
         length = self.size(buf.byteLength, f"buffer {index} byteLength")
         if len(data) < length:
             raise self.fail(
@@ -341,6 +337,27 @@ class _Document:
             )
         self._buffers[index] = data
         return data
+
+    def external(self, index: int, uri: str) -> bytes:
+        """The bytes of a buffer in a file beside the glTF.
+
+        An untrusted glTF must not make the reader open anything else: a URI with a
+        scheme (``http:``, ``file:``), an absolute path, a path out of the glTF's folder
+        and anything but a regular file (``/dev/zero``, a FIFO) are refused.
+        """
+        rel = urllib.parse.unquote(uri)
+        parsed = urllib.parse.urlsplit(uri)
+        folder = self.path.parent.resolve()
+        file = (folder / rel).resolve()
+        if parsed.scheme or Path(rel).is_absolute() or folder not in (file, *file.parents):
+            raise self.fail(f"buffer {index} refers to {uri!r}: buffers are read only from "
+                            "files in the glTF's folder")
+        try:
+            if not file.is_file():
+                raise FileNotFoundError(uri)
+            return file.read_bytes()
+        except FileNotFoundError:
+            raise self.fail(f"buffer {index} refers to {uri!r}, which is missing") from None
 
     def view(self, index: int) -> tuple[memoryview, int | None]:
         """Return the bytes of bufferView ``index`` and its byteStride."""
@@ -934,9 +951,9 @@ def _first_occurrence_groups(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # =========================================================================== writing
 
 
-def write_gltf(path, animation: Animation, **_ignored) -> None:
+def write_gltf(path, animation: Animation, *, name: str | None = None, **_ignored) -> None:
     """Write ``animation`` as glTF 2.0: binary (``.glb``) or JSON with an embedded buffer
-    (``.gltf``), chosen by how ``path`` ends.
+    (``.gltf``), chosen by how ``name`` (default: ``path``) ends.
 
     One mesh whose base positions are frame 0 and one morph target per later frame
     (``X_f - X_0``, float32), driven by a STEP ``weights`` channel that shows frame ``f``
@@ -949,6 +966,9 @@ def write_gltf(path, animation: Animation, **_ignored) -> None:
         Output file.
     animation : Animation
         ``vertices (F, V, 3)``, ``faces (T, 3)``; frame times must increase.
+    name : str, optional
+        The file name that chooses the encoding, when ``path`` is a temporary one
+        (:func:`spectramesh.io.write` writes to an unnamed file).
 
     Raises
     ------
@@ -1049,7 +1069,7 @@ def write_gltf(path, animation: Animation, **_ignored) -> None:
         animations=[pygltflib.Animation(name=name, channels=channels, samplers=samplers)]
         if F > 1 else [],
     )
-    if str(path).lower().endswith(".gltf"):
+    if str(name if name is not None else path).lower().endswith(".gltf"):
         g.buffers[0].uri = "data:application/octet-stream;base64," + base64.b64encode(
             bytes(blob)).decode("ascii")
         Path(path).write_text(g.gltf_to_json(), encoding="utf-8")

@@ -13,9 +13,26 @@ import numpy as np
 from ..animation import Animation
 from ..errors import UnreadableFileError
 
+#: How a zip archive (and so an .npz) starts: a local file header, or an empty archive.
+_ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")
+
+
+def _refusal(path: Path, exc: Exception, key: str | None = None) -> UnreadableFileError:
+    """Our message for numpy's refusal; never numpy's advice to load pickles."""
+    text = str(exc)
+    where = f"array {key!r}" if key is not None else "it"
+    if "pickle" in text.lower() or "object" in text.lower():
+        return UnreadableFileError(
+            f"{path}: {where} holds Python objects (pickled data); spectramesh reads only "
+            "numeric arrays and never unpickles a file")
+    return UnreadableFileError(f"{path}: not a readable .npz file ({text})")
+
 
 def read_npz(path: str | Path, **_options) -> Animation:
     """Read an animation from an ``.npz`` file.
+
+    Only numeric arrays are read: an array of Python objects (pickled data, which could
+    run code when loaded) is refused, whatever the file's origin.
 
     Parameters
     ----------
@@ -29,19 +46,28 @@ def read_npz(path: str | Path, **_options) -> Animation:
     """
     path = Path(path)
     try:
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as d:
-            files = set(d.files)
-            missing = {"vertices", "faces"} - files
-            if missing:
-                raise UnreadableFileError(
-                    f"{path}: an animation .npz needs arrays 'vertices' and 'faces'; "
-                    f"missing {sorted(missing)}"
-                )
-            arrays = {k: d[k] for k in d.files}
+        with open(path, "rb") as fh:
+            if fh.read(4) not in _ZIP_MAGIC:
+                raise UnreadableFileError(f"{path}: not an .npz file (not a zip archive)")
+            fh.seek(0)
+            with np.load(fh, allow_pickle=False) as d:
+                files = set(d.files)
+                missing = {"vertices", "faces"} - files
+                if missing:
+                    raise UnreadableFileError(
+                        f"{path}: an animation .npz needs arrays 'vertices' and 'faces'; "
+                        f"missing {sorted(missing)}"
+                    )
+                arrays = {}
+                for k in d.files:
+                    try:
+                        arrays[k] = d[k]
+                    except (ValueError, zipfile.BadZipFile, EOFError) as exc:
+                        raise _refusal(path, exc, k) from None
     except UnreadableFileError:
         raise
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise UnreadableFileError(f"{path}: not a readable .npz file ({exc})") from None
+    except (ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise _refusal(path, exc) from None
     fps = float(arrays.pop("fps")) if "fps" in arrays else None
     name = str(arrays.pop("name")) if "name" in arrays else path.stem
     times = arrays.pop("times", None)
