@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from spectramesh.fuzz import (
     _SELFTEST,
+    TARGETS,
     _Runner,
     check_case,
     fuzz,
@@ -24,6 +25,7 @@ from spectramesh.fuzz import (
     parse_sections,
     seal,
     seed_streams,
+    target_of,
 )
 
 FUZZ = Path(__file__).parent / "fuzz"
@@ -35,7 +37,7 @@ def seeds() -> list[bytes]:
     return seed_streams()
 
 
-def _bounded(data: bytes):
+def _bounded(data: bytes, target: str = "smsh"):
     """check_case in this process with an interval timer as the time bound."""
     from spectramesh.fuzz import CaseTimeout
 
@@ -45,7 +47,7 @@ def _bounded(data: bytes):
     old = signal.signal(signal.SIGALRM, on_alarm)
     signal.setitimer(signal.ITIMER_REAL, CASE_SECONDS)
     try:
-        return check_case(data)
+        return check_case(data, target)
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
@@ -153,11 +155,43 @@ def test_corpus_never_fails():
         _assert_ok(_bounded(data), data)
 
 
-def test_crash_reproducers_raise_format_errors():
-    """Every case the fuzzer ever failed on, kept after its fix."""
-    for path in sorted((FUZZ / "crashes").glob("*.smsh")):
+def test_crash_reproducers_are_refused_cleanly():
+    """Every case the fuzzer ever failed on, kept after its fix: streams raise a
+    FormatError, files an InputError (the target comes from the suffix)."""
+    paths = sorted(p for p in (FUZZ / "crashes").iterdir() if p.suffix != ".txt"
+                   and not p.name.startswith("README"))
+    assert {target_of(p) for p in paths} >= {"smsh", "npz", "usda", "usdc"}
+    for path in paths:
         data = path.read_bytes()
         t0 = time.perf_counter()
-        res = _bounded(data)
+        res = _bounded(data, target_of(path))
         assert res.outcome not in ("FAIL", "ok"), f"{path.name}: {res.signature}\n{res.detail}"
         assert time.perf_counter() - t0 < CASE_SECONDS
+
+
+def test_short_driver_run_of_every_reader(tmp_path):
+    """The readers' targets end to end (each gets cases; none fails)."""
+    stats = fuzz(seed_streams()[:1], seconds=6.0, seed=3, case_seconds=CASE_SECONDS,
+                 memory_mb=2048, crashes=tmp_path / "crashes", targets=TARGETS,
+                 smsh_share=0.1)
+    assert stats.failures == [], stats.summary()
+    assert set(stats.targets) == set(TARGETS), stats.targets
+    assert all(stats.target_outcomes[t]["ok"] > 0 for t in TARGETS), stats.target_outcomes
+
+
+def test_reader_seeds_read_and_refusals_say_nothing_unsafe(tmp_path):
+    """Every seed file reads; a pickled .npz and damaged files are refused with an
+    InputError whose message suggests no unsafe loading."""
+    from spectramesh.fuzz_readers import ReaderWorkspace, check_reader, seed_files
+
+    ws = ReaderWorkspace()
+    try:
+        for target, files in seed_files().items():
+            assert files, target
+            for data in files:
+                assert check_reader(data, target, ws)[0] == "ok", target
+            for cut in (0, 5, len(files[0]) // 2):
+                outcome, sig, _ = check_reader(files[0][:cut], target, ws)
+                assert outcome != "ok" or target == "obj", (target, cut, sig)
+    finally:
+        ws.close()

@@ -64,6 +64,7 @@ __all__ = [
     "parse_sections",
     "seal",
     "seed_streams",
+    "target_of",
 ]
 
 MAGIC = b"SMSH\r\n"
@@ -377,17 +378,37 @@ def _signature(exc: BaseException) -> str:
     return f"{type(exc).__name__}|{getattr(exc, 'section', None)}|{msg}"
 
 
-def check_case(data: bytes) -> CaseResult:
-    """Decode ``data`` as the contract demands; return how it ended.
+#: Decoder memory limit of a case: half the worker's address-space bound, so that a
+#: stream within the decoder's limits never reaches the bound (that would be a
+#: MemoryError, a failure: the memory estimate was wrong).
+_DECODE_MEMORY = (DEFAULT_MEMORY_MB << 20) // 2
+_WORKSPACE = None
 
-    A decode that returns must give finite vertices and faces within the vertex count;
-    ``stream_info`` must agree (return or raise a FormatError). Anything else, including
-    a :class:`MemoryError`, is a failure. Runs in this process: bound its time and memory
+
+def _reader_workspace():
+    global _WORKSPACE
+    if _WORKSPACE is None:
+        from spectramesh.fuzz_readers import ReaderWorkspace
+
+        _WORKSPACE = ReaderWorkspace()
+    return _WORKSPACE
+
+
+def check_case(data: bytes, target: str = "smsh") -> CaseResult:
+    """Run one case as the contract demands; return how it ended.
+
+    ``target`` ``"smsh"``: decode ``data``; a decode that returns must give finite
+    vertices and faces within the vertex count, ``stream_info`` must agree (return or
+    raise a FormatError), and only FormatErrors may escape (the decoder's limits are
+    half the worker's memory bound). Another target (a key of
+    :data:`spectramesh.fuzz_readers.READER_TARGETS`): read ``data`` as such a file (see
+    :func:`spectramesh.fuzz_readers.check_reader`). Anything else, including a
+    :class:`MemoryError`, is a failure. Runs in this process: bound its time and memory
     from outside (:func:`fuzz` does).
     """
     import spectramesh
     from spectramesh.codec import stream_info
-    from spectramesh.errors import FormatError
+    from spectramesh.errors import DecodeLimitError, FormatError
 
     t0 = time.perf_counter()
     if data.startswith(_SELFTEST) and os.environ.get("SPECTRAMESH_FUZZ_SELFTEST") == "1":
@@ -395,16 +416,23 @@ def check_case(data: bytes) -> CaseResult:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            try:
-                stream_info(data)
-            except FormatError:
-                pass
-            anim = spectramesh.decode(data, workers=1)
-            X = anim.vertices
-            if not np.isfinite(X).all() or anim.faces.min() < 0 \
-                    or anim.faces.max() >= X.shape[1]:
-                raise AssertionError("decode returned non-finite vertices or bad faces")
-            outcome, sig, deep = "ok", "ok", True
+            if target != "smsh":
+                from spectramesh.fuzz_readers import check_reader
+
+                outcome, sig, deep = check_reader(data, target, _reader_workspace())
+            else:
+                try:
+                    stream_info(data)
+                except FormatError:
+                    pass
+                anim = spectramesh.decode(data, workers=1, max_memory=_DECODE_MEMORY)
+                X = anim.vertices
+                if not np.isfinite(X).all() or anim.faces.min() < 0 \
+                        or anim.faces.max() >= X.shape[1]:
+                    raise AssertionError("decode returned non-finite vertices or bad faces")
+                outcome, sig, deep = "ok", "ok", True
+        except DecodeLimitError as exc:  # says which limit; no damage to locate
+            outcome, sig, deep = type(exc).__name__, _signature(exc), True
         except FormatError as exc:
             outcome, sig, deep = type(exc).__name__, _signature(exc), _is_deep(exc)
             if exc.section is None and exc.offset is None:  # the message must say where
@@ -504,13 +532,35 @@ def _limit_memory(mb: int) -> None:
     resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
 
 
+#: Case targets in the order of their protocol byte.
+TARGETS = ("smsh", "npz", "obj", "objtar", "pc2", "mdd", "glb", "gltf", "usda", "usdc")
+
+
 def _worker(case_seconds: float, memory_mb: int) -> int:
-    """Read length-prefixed cases on stdin, answer one JSON line per case on stdout."""
+    """Read cases (target byte, u32 length, bytes) on stdin, answer one JSON line per
+    case on stdout."""
+    global _DECODE_MEMORY
     import spectramesh.codec  # noqa: F401 - import (and its memory) before the limit
+    import spectramesh.io  # noqa: F401
     from spectramesh.codec.parallel import die_with_parent
 
+    for mod in ("pygltflib", "pxr.Usd", "pxr.UsdGeom", "pxr.Sdf"):
+        try:
+            __import__(mod)
+        except ImportError:
+            pass
     die_with_parent()  # a killed driver leaves no worker behind
+    _DECODE_MEMORY = (int(memory_mb) << 20) // 2
+    ws = _reader_workspace()
     _limit_memory(memory_mb)
+    try:
+        return _serve(case_seconds)
+    finally:
+        ws.close()
+
+
+def _serve(case_seconds: float) -> int:
+    """The worker's loop: each case under the interval timer."""
 
     def on_alarm(signum, frame):
         raise CaseTimeout()
@@ -518,14 +568,14 @@ def _worker(case_seconds: float, memory_mb: int) -> int:
     signal.signal(signal.SIGALRM, on_alarm)
     inp, out = sys.stdin.buffer, sys.stdout
     while True:
-        head = inp.read(4)
-        if len(head) < 4:
+        head = inp.read(5)
+        if len(head) < 5:
             return 0
-        (n,) = struct.unpack("<I", head)
+        kind, n = struct.unpack("<BI", head)
         data = inp.read(n)
         signal.setitimer(signal.ITIMER_REAL, case_seconds)
         try:
-            res = check_case(data)
+            res = check_case(data, TARGETS[kind])
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0)
         out.write(json.dumps(res.__dict__) + "\n")
@@ -558,12 +608,12 @@ class _Runner:
             self.proc.wait()
             self.proc = None
 
-    def run(self, data: bytes) -> CaseResult:
+    def run(self, data: bytes, target: str = "smsh") -> CaseResult:
         if self.proc is None or self.proc.poll() is not None:
             self._start()
         t0 = time.perf_counter()
         try:
-            self.proc.stdin.write(struct.pack("<I", len(data)) + data)
+            self.proc.stdin.write(struct.pack("<BI", TARGETS.index(target), len(data)) + data)
             self.proc.stdin.flush()
         except BrokenPipeError:
             self.stop()
@@ -605,6 +655,9 @@ class FuzzStats:
     warnings: Counter = field(default_factory=Counter)
     failures: list = field(default_factory=list)  # (sha1, signature, path or None)
     slowest: float = 0.0
+    targets: Counter = field(default_factory=Counter)  #: cases per target
+    target_outcomes: dict = field(default_factory=dict)  #: target -> Counter of outcomes
+    sections: Counter = field(default_factory=Counter)  #: smsh: deep cases per section
 
     def summary(self) -> str:
         rate = self.cases / self.seconds if self.seconds else 0.0
@@ -617,6 +670,13 @@ class FuzzStats:
                                               self.outcomes.most_common()))
         lines.append("strategies: " + ", ".join(f"{k} {v}" for k, v in
                                                 self.strategies.most_common()))
+        for t, n in self.targets.most_common():
+            oc = self.target_outcomes.get(t, Counter())
+            lines.append(f"target {t}: {n} cases; " + ", ".join(
+                f"{k} {v}" for k, v in oc.most_common(6)))
+        if self.sections:
+            lines.append("smsh sections reached: " + ", ".join(
+                f"{k} {v}" for k, v in self.sections.most_common()))
         for w, n in self.warnings.most_common(5):
             lines.append(f"warning x{n}: {w}")
         for sha, sig, path in self.failures:
@@ -631,7 +691,9 @@ class FuzzStats:
                 "distinct_outcomes": len(self.signatures),
                 "signatures": sorted(self.signatures), "warnings": dict(self.warnings),
                 "failures": [list(f) for f in self.failures],
-                "slowest_case_s": round(self.slowest, 3)}
+                "slowest_case_s": round(self.slowest, 3), "targets": dict(self.targets),
+                "target_outcomes": {t: dict(c) for t, c in self.target_outcomes.items()},
+                "sections": dict(self.sections)}
 
 
 def _donors(pool: list[bytes]) -> dict[int, list[bytes]]:
@@ -646,8 +708,11 @@ def _donors(pool: list[bytes]) -> dict[int, list[bytes]]:
 def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = None,
          seed: int = 0, case_seconds: float = DEFAULT_CASE_SECONDS,
          memory_mb: int = DEFAULT_MEMORY_MB, crashes: str | os.PathLike | None = None,
-         save_new: str | os.PathLike | None = None, log=None) -> FuzzStats:
-    """Run mutated ``seeds`` (and random bytes) through the decoder for ``seconds``.
+         save_new: str | os.PathLike | None = None, log=None,
+         targets: tuple[str, ...] = ("smsh",), file_seeds: dict | None = None,
+         smsh_share: float = 0.5) -> FuzzStats:
+    """Run mutated ``seeds`` (and random bytes) through the decoder, and mutated files
+    through the readers of ``targets``, for ``seconds``.
 
     Parameters
     ----------
@@ -663,11 +728,17 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
         Time bound of one case (soft: interval timer; hard: twice that plus 5 s, then
         the worker is killed) and the worker's address-space limit.
     crashes : path, optional
-        Folder for reproducers: ``<sha1>.smsh`` and ``<sha1>.txt`` (the traceback).
+        Folder for reproducers: ``crash-<sha1>.<suffix>`` and ``.txt`` (the traceback).
     save_new : path, optional
         Folder that receives every case with a new outcome (grows a corpus).
     log : callable, optional
         Called with a progress line about every 30 s.
+    targets : tuple of str
+        ``"smsh"`` and any of :data:`spectramesh.fuzz_readers.READER_TARGETS`.
+    file_seeds : dict target -> list of bytes, optional
+        Seeds of the readers (default :func:`spectramesh.fuzz_readers.seed_files`).
+    smsh_share : float
+        Share of the cases that go to the decoder when readers are fuzzed too.
 
     Returns
     -------
@@ -676,19 +747,35 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
     rng = np.random.default_rng(seed)
     stats = FuzzStats(seeds=len(seeds))
     runner = _Runner(case_seconds, memory_mb)
-    pool: list[bytes] = []
+    readers = [t for t in targets if t != "smsh"]
+    if readers and file_seeds is None:
+        from spectramesh.fuzz_readers import seed_files
+
+        file_seeds = seed_files()
+    pools: dict[str, list[bytes]] = {}
+    firsts: dict[str, int] = {}
     t0 = time.perf_counter()
     next_log = t0 + 30.0
     try:
-        for s in seeds:  # the seeds themselves are cases too
-            res = runner.run(s)
-            stats.valid_seeds += res.outcome == "ok"
-            _record(stats, res, s, "seed", crashes)
-            pool.append(s)
-        donors = _donors(pool)
-        n_seeds = len(pool)
+        for target in targets:  # the seeds themselves are cases too
+            pools[target] = []
+            for s in (seeds if target == "smsh" else file_seeds.get(target, [])):
+                res = runner.run(s, target)
+                stats.seeds += target != "smsh"
+                stats.valid_seeds += res.outcome == "ok"
+                _record(stats, res, s, "seed", crashes, target)
+                pools[target].append(s)
+            firsts[target] = len(pools[target])
+        donors = _donors(pools.get("smsh", []))
+        file_donors = {t: list(pools[t]) for t in readers}
+        smsh = "smsh" in targets
         while time.perf_counter() - t0 < seconds and (max_cases is None
                                                        or stats.cases < max_cases):
+            if smsh and (not readers or rng.random() < smsh_share):
+                target = "smsh"
+            else:
+                target = readers[int(rng.integers(len(readers)))]
+            pool, n_seeds = pools[target], firsts[target]
             # half the cases start from a seed, half from a case that reached a new check
             if not pool:
                 base = b""
@@ -696,16 +783,21 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
                 base = pool[int(rng.integers(n_seeds))]
             else:
                 base = pool[int(rng.integers(n_seeds, len(pool)))]
-            case, strategy = mutate(base, rng, donors)
-            res = runner.run(case)
-            new = _record(stats, res, case, strategy, crashes)
+            if target == "smsh":
+                case, strategy = mutate(base, rng, donors)
+            else:
+                from spectramesh.fuzz_readers import mutate_file
+
+                case, strategy = mutate_file(base, target, rng, file_donors[target])
+            res = runner.run(case, target)
+            new = _record(stats, res, case, strategy, crashes, target)
             stats.deep += res.deep
             if new and res.deep and len(pool) < 5000:
                 pool.append(case)
                 if save_new is not None:
                     Path(save_new).mkdir(parents=True, exist_ok=True)
                     sha = hashlib.sha1(case).hexdigest()[:16]
-                    (Path(save_new) / f"new-{sha}.smsh").write_bytes(case)
+                    (Path(save_new) / f"new-{sha}{_suffix(target)}").write_bytes(case)
             if log is not None and time.perf_counter() > next_log:
                 next_log += 30.0
                 log(f"... {stats.cases} cases, {time.perf_counter() - t0:.0f} s, "
@@ -716,12 +808,37 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
     return stats
 
 
+def _suffix(target: str) -> str:
+    if target == "smsh":
+        return ".smsh"
+    from spectramesh.fuzz_readers import READER_TARGETS
+
+    return READER_TARGETS[target]
+
+
+def target_of(path: str | os.PathLike) -> str:
+    """The fuzz target a reproducer file belongs to, by its suffix."""
+    from spectramesh.fuzz_readers import READER_TARGETS
+
+    suffix = Path(path).suffix.lower()
+    for t, s in READER_TARGETS.items():
+        if s == suffix:
+            return t
+    return "smsh"
+
+
 def _record(stats: FuzzStats, res: CaseResult, case: bytes, strategy: str,
-            crashes) -> bool:
+            crashes, target: str = "smsh") -> bool:
     """Count one result; save a failure; return whether its outcome is new."""
     stats.cases += 1
     stats.outcomes[res.outcome] += 1
     stats.strategies[strategy] += 1
+    stats.targets[target] += 1
+    stats.target_outcomes.setdefault(target, Counter())[res.outcome] += 1
+    if target == "smsh" and res.deep:
+        sec = res.signature.split("|")[1] if res.outcome not in ("ok", "FAIL") else (
+            "decoded" if res.outcome == "ok" else "FAIL")
+        stats.sections[re.sub(r" \(cluster \d+\)", "", sec)] += 1
     stats.slowest = max(stats.slowest, res.seconds)
     for w in res.warned:
         stats.warnings[w] += 1
@@ -733,7 +850,7 @@ def _record(stats: FuzzStats, res: CaseResult, case: bytes, strategy: str,
         if crashes is not None:
             d = Path(crashes)
             d.mkdir(parents=True, exist_ok=True)
-            path = d / f"crash-{sha}.smsh"
+            path = d / f"crash-{sha}{_suffix(target)}"
             path.write_bytes(case)
             (d / f"crash-{sha}.txt").write_text(f"{res.signature}\n\n{res.detail}")
         stats.failures.append((sha, res.signature, str(path) if path else None))
@@ -760,6 +877,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--save-new", help="folder that receives cases with new outcomes")
     ap.add_argument("--replay", nargs="+", metavar="FILE", help="run these cases only")
     ap.add_argument("--json", help="write the figures to this JSON file")
+    ap.add_argument("--targets", default="all",
+                    help="comma-separated: smsh and readers (npz, obj, objtar, pc2, mdd, "
+                    "glb, gltf, usda, usdc), or 'all' (default) or 'readers'")
+    ap.add_argument("--smsh-share", type=float, default=0.5,
+                    help="share of the cases that go to the .smsh decoder (default 0.5)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -768,7 +890,7 @@ def main(argv: list[str] | None = None) -> int:
         runner, bad = _Runner(args.case_seconds, args.memory_mb), 0
         try:
             for f in args.replay:
-                res = runner.run(Path(f).read_bytes())
+                res = runner.run(Path(f).read_bytes(), target_of(f))
                 bad += res.outcome == "FAIL"
                 print(f"{f}: {res.outcome} ({res.seconds:.3f} s) {res.signature}")
                 if res.detail:
@@ -776,21 +898,37 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             runner.stop()
         return 1 if bad else 0
+    targets = _parse_targets(args.targets)
     seeds = load_corpus(args.corpus)
     if not args.no_fresh:
         seeds += seed_streams()
     seed = int(time.time()) if args.seed is None else args.seed
-    print(f"fuzz: {len(seeds)} seeds, {args.seconds:.0f} s, mutation seed {seed}, "
+    print(f"fuzz: {len(seeds)} stream seeds, targets {','.join(targets)}, "
+          f"{args.seconds:.0f} s, mutation seed {seed}, "
           f"case bound {args.case_seconds:.0f} s / {args.memory_mb} MiB", flush=True)
     stats = fuzz(seeds, seconds=args.seconds, max_cases=args.max_cases, seed=seed,
                  case_seconds=args.case_seconds, memory_mb=args.memory_mb,
                  crashes=args.crashes, save_new=args.save_new,
-                 log=lambda s: print(s, flush=True))
+                 log=lambda s: print(s, flush=True), targets=targets,
+                 smsh_share=args.smsh_share)
     print(stats.summary(), flush=True)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(dict(stats.as_dict(), seed=seed), indent=1))
     return 1 if stats.failures else 0
+
+
+def _parse_targets(text: str) -> tuple[str, ...]:
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    out: list[str] = []
+    for t in names:
+        group = TARGETS if t == "all" else TARGETS[1:] if t == "readers" else (t,)
+        for g in group:
+            if g not in TARGETS:
+                raise SystemExit(f"unknown fuzz target {g!r}; known: {', '.join(TARGETS)}")
+            if g not in out:
+                out.append(g)
+    return tuple(out)
 
 
 if __name__ == "__main__":
