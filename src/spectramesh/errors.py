@@ -183,15 +183,29 @@ def _rebuild_fault(path, code, why, action):
     return EnvironmentFault(path, OSError(code, why), action)
 
 
+#: errno values that say the system, not the file's content, stopped a read.
+ENVIRONMENT_ERRNOS = frozenset(getattr(errno, name) for name in (
+    "EACCES", "EPERM", "ENOENT", "EIO", "ENOSPC", "EDQUOT", "EROFS", "ESTALE", "ENXIO",
+    "ENODEV", "EMFILE", "ENFILE", "ETIMEDOUT", "ENOTDIR", "ELOOP", "ENAMETOOLONG", "EBUSY",
+    "ETXTBSY", "EFBIG", "ENOMEM", "ECONNRESET", "EHOSTDOWN", "ENOLINK", "EREMOTEIO",
+    "ENOTCONN", "EAGAIN", "EINTR") if hasattr(errno, name))
+
+
 def fault_from_oserror(path, exc: OSError, action: str) -> SpectrameshError:
     """Return the spectramesh error for ``exc``, met reading or writing ``path``.
 
-    A folder where a file is expected is a usage (write) or input (read) error;
-    everything else the system refuses is an :class:`EnvironmentFault`.
+    A folder where a file is expected is a usage (write) or input (read) error. Writing,
+    everything else the system refuses is an :class:`EnvironmentFault`; reading, only
+    the errno values of :data:`ENVIRONMENT_ERRNOS` are (permission denied, an I/O error,
+    a file that vanished, ...): others (a seek to a damaged offset: EINVAL) come from the
+    file's content and are an :class:`UnreadableFileError`.
     """
     if isinstance(exc, SpectrameshError):
         return exc
     if exc.errno == errno.EISDIR:
         return (UnreadableFileError if action == "read" else UsageError)(
             f"{os.fspath(path)}: is a folder, not a file")
+    if action == "read" and exc.errno not in ENVIRONMENT_ERRNOS:
+        why = exc.strerror or str(exc) or type(exc).__name__
+        return UnreadableFileError(f"{os.fspath(path)}: damaged or not readable ({why})")
     return EnvironmentFault(path, exc, action)

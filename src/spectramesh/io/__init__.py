@@ -28,7 +28,7 @@ from ..errors import UnreadableFileError, UnsupportedFormatError, fault_from_ose
 from ._atomic import atomic_path
 
 # format name -> (module, reader, writer, output is a folder, writer takes any path: it
-# opens it and writes bytes, choosing the encoding by ``name=`` rather than the path, so
+# opens it and writes bytes, choosing the encoding by ``file_name=`` rather than the path, so
 # that the output can be an unnamed file while it is written; see _atomic)
 _FORMATS = {
     "npz": ("npz", "read_npz", "write_npz", False, True),
@@ -148,7 +148,7 @@ def write(path: str | os.PathLike, animation: Animation, *, force: bool = False,
         options.setdefault("mesh_path", Path(path).with_suffix(".obj"))
         options.setdefault("force", force)
     if unnamed:
-        options.setdefault("name", Path(path).name)
+        options.setdefault("file_name", Path(path).name)
     with atomic_path(path, force=force, directory=directory, unnamed=unnamed) as tmp:
         _handler(fmt, 1)(tmp, animation, **options)
 

@@ -951,9 +951,10 @@ def _first_occurrence_groups(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # =========================================================================== writing
 
 
-def write_gltf(path, animation: Animation, *, name: str | None = None, **_ignored) -> None:
+def write_gltf(path, animation: Animation, *, file_name: str | None = None,
+               **_ignored) -> None:
     """Write ``animation`` as glTF 2.0: binary (``.glb``) or JSON with an embedded buffer
-    (``.gltf``), chosen by how ``name`` (default: ``path``) ends.
+    (``.gltf``), chosen by how ``file_name`` (default: ``path``) ends.
 
     One mesh whose base positions are frame 0 and one morph target per later frame
     (``X_f - X_0``, float32), driven by a STEP ``weights`` channel that shows frame ``f``
@@ -966,7 +967,7 @@ def write_gltf(path, animation: Animation, *, name: str | None = None, **_ignore
         Output file.
     animation : Animation
         ``vertices (F, V, 3)``, ``faces (T, 3)``; frame times must increase.
-    name : str, optional
+    file_name : str, optional
         The file name that chooses the encoding, when ``path`` is a temporary one
         (:func:`spectramesh.io.write` writes to an unnamed file).
 
@@ -1069,7 +1070,7 @@ def write_gltf(path, animation: Animation, *, name: str | None = None, **_ignore
         animations=[pygltflib.Animation(name=name, channels=channels, samplers=samplers)]
         if F > 1 else [],
     )
-    if str(name if name is not None else path).lower().endswith(".gltf"):
+    if str(file_name if file_name is not None else path).lower().endswith(".gltf"):
         g.buffers[0].uri = "data:application/octet-stream;base64," + base64.b64encode(
             bytes(blob)).decode("ascii")
         Path(path).write_text(g.gltf_to_json(), encoding="utf-8")

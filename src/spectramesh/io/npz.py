@@ -5,13 +5,23 @@ Round trip is exact (float64 is stored as given; float32 inputs are widened loss
 
 from __future__ import annotations
 
+import lzma
+import struct
+import tokenize
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 from ..animation import Animation
-from ..errors import UnreadableFileError
+from ..errors import ENVIRONMENT_ERRNOS, UnreadableFileError
+
+#: What damaged archives raise in zipfile, zlib, bz2, lzma and numpy's .npy parser.
+_DAMAGE = (ValueError, zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error,
+           NotImplementedError, RuntimeError, KeyError, struct.error, OverflowError,
+           lzma.LZMAError, SyntaxError, tokenize.TokenError, TypeError, IndexError,
+           MemoryError)
 
 #: How a zip archive (and so an .npz) starts: a local file header, or an empty archive.
 _ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")
@@ -25,7 +35,42 @@ def _refusal(path: Path, exc: Exception, key: str | None = None) -> UnreadableFi
         return UnreadableFileError(
             f"{path}: {where} holds Python objects (pickled data); spectramesh reads only "
             "numeric arrays and never unpickles a file")
+    if isinstance(exc, OSError):  # a seek to a damaged offset, a bz2 data error
+        text = f"damaged zip structure: {exc.strerror or text}"
     return UnreadableFileError(f"{path}: not a readable .npz file ({text})")
+
+
+#: The most a member may expand: deflate's own limit is about 1032 to 1.
+MAX_RATIO = 1100
+
+
+def _check_members(zf: zipfile.ZipFile, path: Path) -> None:
+    """Refuse, before numpy allocates or unpickles anything, a member that holds Python
+    objects or declares more data than the archive can hold."""
+    from numpy.lib import format as npy
+
+    for info in zf.infolist():
+        key = info.filename.removesuffix(".npy")
+        if info.file_size > MAX_RATIO * max(info.compress_size, 1) + 4096:
+            raise UnreadableFileError(
+                f"{path}: array {key!r} would expand from {info.compress_size} to "
+                f"{info.file_size} bytes, more than {MAX_RATIO} times (a zip bomb?)")
+        with zf.open(info) as fh:
+            if fh.read(6) != b"\x93NUMPY":
+                continue  # not an array: numpy gives it as bytes
+            version = (fh.read(1)[0], fh.read(1)[0])
+            read = npy.read_array_header_1_0 if version == (1, 0) else \
+                npy.read_array_header_2_0
+            shape, _, dtype = read(fh)
+        if dtype.hasobject:
+            raise _refusal(path, ValueError("object"), key)
+        nbytes = dtype.itemsize
+        for n in shape:
+            nbytes *= int(n)
+        if nbytes > info.file_size:
+            raise UnreadableFileError(
+                f"{path}: array {key!r} declares shape {tuple(shape)} of {dtype} "
+                f"({nbytes} bytes), but its member holds {info.file_size} bytes")
 
 
 def read_npz(path: str | Path, **_options) -> Animation:
@@ -50,6 +95,9 @@ def read_npz(path: str | Path, **_options) -> Animation:
             if fh.read(4) not in _ZIP_MAGIC:
                 raise UnreadableFileError(f"{path}: not an .npz file (not a zip archive)")
             fh.seek(0)
+            with zipfile.ZipFile(fh) as zf:
+                _check_members(zf, path)
+            fh.seek(0)
             with np.load(fh, allow_pickle=False) as d:
                 files = set(d.files)
                 missing = {"vertices", "faces"} - files
@@ -62,11 +110,20 @@ def read_npz(path: str | Path, **_options) -> Animation:
                 for k in d.files:
                     try:
                         arrays[k] = d[k]
-                    except (ValueError, zipfile.BadZipFile, EOFError) as exc:
+                    except _DAMAGE as exc:
+                        raise _refusal(path, exc, k) from None
+                    except OSError as exc:
+                        if exc.errno in ENVIRONMENT_ERRNOS:
+                            raise
                         raise _refusal(path, exc, k) from None
     except UnreadableFileError:
         raise
-    except (ValueError, zipfile.BadZipFile, EOFError) as exc:
+    except _DAMAGE as exc:
+        raise _refusal(path, exc) from None
+    except OSError as exc:
+        if exc.errno in ENVIRONMENT_ERRNOS:
+            raise  # the system's refusal: spectramesh.io.read makes it an EnvironmentFault
+        # A seek to a damaged offset (EINVAL), a bz2 data error: the content's fault.
         raise _refusal(path, exc) from None
     fps = float(arrays.pop("fps")) if "fps" in arrays else None
     name = str(arrays.pop("name")) if "name" in arrays else path.stem

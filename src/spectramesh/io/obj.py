@@ -457,10 +457,10 @@ def write_obj_sequence(path: str | os.PathLike, animation: Animation, *,
 
 def write_obj_archive(path: str | os.PathLike, animation: Animation, *,
                       precision: int | None = None, folder: str | None = None,
-                      compresslevel: int | None = None, name: str | None = None,
+                      compresslevel: int | None = None, file_name: str | None = None,
                       **_ignored) -> None:
     """Write the OBJ frames into a tar archive; compression is chosen by the suffix of
-    ``name`` (default: ``path``).
+    ``file_name`` (default: ``path``).
 
     Parameters
     ----------
@@ -476,11 +476,11 @@ def write_obj_archive(path: str | os.PathLike, animation: Animation, *,
     compresslevel : int, optional
         gzip / bzip2 level or xz preset; default 6 for gzip and xz (their command-line
         defaults; gzip 9 is 6x slower for 2 % less), 9 for bzip2.
-    name : str, optional
+    file_name : str, optional
         The file name that chooses the compression, when ``path`` is a temporary one
         (:func:`spectramesh.io.write` writes to an unnamed file).
     """
-    low = str(name if name is not None else path).lower()
+    low = str(file_name if file_name is not None else path).lower()
     if low.endswith((".tar.gz", ".tgz")):
         mode = "w:gz"
     elif low.endswith((".tar.xz", ".txz")):
@@ -490,7 +490,7 @@ def write_obj_archive(path: str | os.PathLike, animation: Animation, *,
     elif low.endswith(".tar"):
         mode = "w"
     else:
-        raise UsageError(f"{name if name is not None else path}: not a tar archive name "
+        raise UsageError(f"{file_name if file_name is not None else path}: not a tar archive name "
                          f"({', '.join(_ARCHIVE_SUFFIXES)})")
     top = folder if folder is not None else _safe_name(animation.name or "frames")
     now = int(time.time())

@@ -171,7 +171,8 @@ def _positions(path: Path, offset: int, n_frames: int, n_points: int, dtype: str
             f"{path}: {kind} file {what}: its header declares {n_frames} frames of "
             f"{n_points} points ({need} bytes), the file has {have} bytes")
     X = np.fromfile(path, dtype=dtype, count=3 * n_frames * n_points, offset=offset)
-    return X.astype(np.float64).reshape(n_frames, n_points, 3)
+    with np.errstate(invalid="ignore"):  # a signalling NaN: refused by Animation below
+        return X.astype(np.float64).reshape(n_frames, n_points, 3)
 
 
 def _faces_for(path: Path, n_points: int, mesh, faces) -> np.ndarray:

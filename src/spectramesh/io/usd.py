@@ -70,16 +70,35 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
     InconsistentFramesError
         Points or topology change size over time.
     """
-    Sdf, Usd, UsdGeom, _ = _pxr()
+    from pxr import Tf
+
     path = Path(path)
+    try:
+        return _read_usd(path, prim, world, fps)
+    except (Tf.ErrorException, TypeError, ValueError, OverflowError, IndexError) as exc:
+        # USD's own refusal of damaged data (its Tf.ErrorException), or a value of the
+        # wrong type that no explicit check caught: still a bad file.
+        raise UnreadableFileError(f"{path}: not a readable USD stage "
+                                  f"({_describe(exc)})") from None
+
+
+def _describe(exc: BaseException) -> str:
+    """A one-line summary of a pxr error (whose text may quote undecodable bytes)."""
+    try:
+        text = str(exc)
+    except Exception:  # noqa: BLE001 - Tf.ErrorException.__str__ decodes file bytes
+        text = ""
+    text = " ".join(text.split())
+    return (text[:200] + "...") if len(text) > 200 else (text or "USD could not parse it")
+
+
+def _read_usd(path: Path, prim, world: bool, fps) -> Animation:
+    Sdf, Usd, UsdGeom, _ = _pxr()
     # A layer still open in this process (a stage read before an overwrite) is stale.
     layer = Sdf.Layer.Find(str(path))
     if layer is not None:
         layer.Reload()
-    try:
-        stage = Usd.Stage.Open(str(path))
-    except Exception as exc:  # pxr raises Tf.ErrorException, which has no public base
-        raise UnreadableFileError(f"{path}: not a readable USD stage ({exc})") from None
+    stage = Usd.Stage.Open(str(path))
     if stage is None:
         raise UnreadableFileError(f"{path}: not a readable USD stage")
     mesh_prim = _find_mesh(stage, prim, path)
