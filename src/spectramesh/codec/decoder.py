@@ -124,7 +124,7 @@ class Decoder:
             self.stream = data
         else:
             self.stream = ParsedStream(data)
-            check_limits(self.stream, limits, np.zeros(0, dtype=np.int64))
+            check_limits(self.stream, limits, None, 1, streaming=True)
         p = self.stream.params
         mv, off = self.stream.section(SectionTag.CONNECTIVITY)
         self.faces = decode_connectivity(mv, n_vertices=p.n_vertices, n_faces=p.n_faces)
