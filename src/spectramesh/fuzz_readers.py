@@ -400,6 +400,10 @@ def check_reader(data: bytes, target: str, ws: ReaderWorkspace):
         opts["mesh"] = ws.mesh
     elif target in ("glb", "gltf") and data[-1:] and data[-1] & 1:
         opts["weld"] = True  # the welding path too, on half the cases
+    elif target in ("usda", "usdc"):
+        # This worker is the isolation: a crash of usd-core here is recorded as a
+        # failure (the default isolated reader turns it into an UnreadableFileError).
+        opts["isolate"] = False
     try:
         anim = io.read(path, **opts)
     except EnvironmentFault as exc:  # nothing in the environment fails here: a bug

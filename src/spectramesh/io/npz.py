@@ -125,12 +125,27 @@ def read_npz(path: str | Path, **_options) -> Animation:
             raise  # the system's refusal: spectramesh.io.read makes it an EnvironmentFault
         # A seek to a damaged offset (EINVAL), a bz2 data error: the content's fault.
         raise _refusal(path, exc) from None
-    fps = float(arrays.pop("fps")) if "fps" in arrays else None
-    name = str(arrays.pop("name")) if "name" in arrays else path.stem
+    for k, v in arrays.items():
+        if not isinstance(v, np.ndarray):  # a member that is no .npy file
+            raise UnreadableFileError(f"{path}: member {k!r} is not a NumPy array")
+    fps = _scalar(arrays.pop("fps"), "fps", "fc", path) if "fps" in arrays else None
+    name = str(_scalar(arrays.pop("name"), "name", "US", path)) if "name" in arrays \
+        else path.stem
     times = arrays.pop("times", None)
     V = arrays.pop("vertices")
     F = arrays.pop("faces")
     return Animation(V, F, times=times, fps=fps, name=name, extras=arrays)
+
+
+def _scalar(a: np.ndarray, key: str, kinds: str, path: Path):
+    """The one value of array ``key``, of a dtype kind in ``kinds``."""
+    if a.size != 1 or a.dtype.kind not in kinds + ("iu" if "f" in kinds else ""):
+        raise UnreadableFileError(f"{path}: {key!r} must be one value, got an array of "
+                                  f"shape {a.shape} and type {a.dtype}")
+    v = a.reshape(()).item()
+    if isinstance(v, complex):
+        raise UnreadableFileError(f"{path}: {key!r} is complex ({v})")
+    return float(v) if "f" in kinds else v
 
 
 def write_npz(path: str | Path, animation: Animation, **_options) -> None:

@@ -21,6 +21,7 @@ from ..errors import (
     FaceIndexError,
     InconsistentFramesError,
     InputError,
+    SpectrameshError,
     UnreadableFileError,
     UsageError,
 )
@@ -38,7 +39,7 @@ def _pxr():
 
 
 def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = False,
-             fps: float | None = None, **_ignored) -> Animation:
+             fps: float | None = None, isolate: bool = True, **_ignored) -> Animation:
     """Read an animated mesh from a USD stage (``.usd``, ``.usda``, ``.usdc``, ``.usdz``).
 
     Parameters
@@ -55,6 +56,12 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
         Nominal frame rate; default from evenly spaced time samples (in
         ``timeCodesPerSecond``), else the stage's authored ``framesPerSecond``, else its
         ``timeCodesPerSecond``.
+    isolate : bool
+        Read in a separate process (default). usd-core is not safe on untrusted bytes:
+        a damaged crate (``.usdc``) file can crash it (a segmentation fault of
+        usd-core 26.11, found by the fuzzer), which would end the caller's process;
+        isolated, that is an :class:`~spectramesh.errors.UnreadableFileError`. Costs
+        about half a second (a Python start and usd-core's import).
 
     Returns
     -------
@@ -70,16 +77,67 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
     InconsistentFramesError
         Points or topology change size over time.
     """
+    path = Path(path)
+    if isolate:
+        return _read_isolated(path, prim, world, fps)
+    return read_here(path, prim, world, fps)
+
+
+def read_here(path: Path, prim, world: bool, fps) -> Animation:
+    """:func:`read_usd` in this process (what the isolated reader runs)."""
     from pxr import Tf
 
-    path = Path(path)
     try:
         return _read_usd(path, prim, world, fps)
+    except SpectrameshError:
+        raise
     except (Tf.ErrorException, TypeError, ValueError, OverflowError, IndexError) as exc:
         # USD's own refusal of damaged data (its Tf.ErrorException), or a value of the
         # wrong type that no explicit check caught: still a bad file.
         raise UnreadableFileError(f"{path}: not a readable USD stage "
                                   f"({_describe(exc)})") from None
+
+
+def _read_isolated(path: Path, prim, world: bool, fps) -> Animation:
+    """Run :func:`read_here` in a child process; a crash of usd-core there is a bad file."""
+    import io as _io
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    from .. import errors
+    from ..codec.parallel import child_env
+
+    args = json.dumps({"path": str(path), "prim": prim, "world": bool(world), "fps": fps})
+    proc = subprocess.run([sys.executable, "-m", "spectramesh.io._usd_child", args],
+                          capture_output=True, env=child_env())
+    if proc.returncode < 0:
+        try:
+            name = signal.Signals(-proc.returncode).name
+        except ValueError:
+            name = f"signal {-proc.returncode}"
+        raise UnreadableFileError(f"{path}: not a readable USD stage (usd-core crashed "
+                                  f"reading it: {name})")
+    if proc.returncode != 0:
+        lines = proc.stderr.decode("utf-8", "replace").strip().splitlines()
+        try:
+            err = json.loads(lines[-1])
+        except (ValueError, IndexError):
+            raise RuntimeError(f"the USD reader process failed ({proc.returncode}): "
+                               f"{lines[-1] if lines else 'no message'}") from None
+        if err.get("errno") is not None:
+            raise errors.EnvironmentFault(err.get("filename") or path,
+                                          OSError(err["errno"], err["message"]), "read")
+        cls = getattr(errors, err.get("class", ""), None)
+        if not (isinstance(cls, type) and issubclass(cls, errors.InputError)):
+            cls = UnreadableFileError
+        raise cls(err["message"])
+    with np.load(_io.BytesIO(proc.stdout), allow_pickle=False) as d:
+        times = d["times"] if d["times"].size else None
+        fps_out = float(d["fps"]) if np.isfinite(d["fps"]) else None
+        return Animation(d["vertices"], d["faces"], times=times, fps=fps_out,
+                         name=str(d["name"]))
 
 
 def _describe(exc: BaseException) -> str:

@@ -1,0 +1,48 @@
+"""The isolated USD reader: ``python -m spectramesh.io._usd_child JSON``.
+
+Reads one stage with :func:`spectramesh.io.usd.read_here` and writes the animation to
+stdout as ``.npz`` bytes (numeric arrays only); an error is one JSON line on stderr
+(``class``, ``message``, and ``errno``/``filename`` for the system's refusals), exit 3.
+A crash of usd-core ends only this process (see :func:`spectramesh.io.usd.read_usd`).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str]) -> int:
+    from ..codec.parallel import die_with_parent
+
+    die_with_parent()
+    import numpy as np
+
+    from ..errors import EnvironmentFault, SpectrameshError
+    from .usd import read_here
+
+    opts = json.loads(argv[0])
+    try:
+        anim = read_here(Path(opts["path"]), opts["prim"], opts["world"], opts["fps"])
+    except (SpectrameshError, OSError) as exc:
+        err = {"class": type(exc).__name__, "message": str(exc)}
+        if isinstance(exc, OSError) and exc.errno is not None:
+            err.update(errno=exc.errno, filename=getattr(exc, "filename", None),
+                       message=exc.strerror or str(exc))
+            if isinstance(exc, EnvironmentFault):
+                err["message"] = exc.strerror
+        sys.stderr.write("\n" + json.dumps(err) + "\n")
+        return 3
+    buf = io.BytesIO()
+    np.savez(buf, vertices=anim.vertices, faces=anim.faces,
+             times=anim.times if anim.times is not None else np.zeros(0),
+             fps=np.float64(anim.fps if anim.fps is not None else np.nan),
+             name=np.str_(anim.name or ""))
+    sys.stdout.buffer.write(buf.getvalue())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
