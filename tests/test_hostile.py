@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -330,40 +329,7 @@ def test_force_is_needed_to_overwrite(tmp_path, mesh_file):
     assert spectramesh.io.read(decoded).n_frames == 6
 
 
-@pytest.mark.parametrize("group", [False, True], ids=["process", "process-group"])
-def test_sigint_during_encode_leaves_nothing(tmp_path, group):
-    """SIGINT to the CLI (``kill -INT``), or to its whole process group (Ctrl-C in a
-    terminal, which also reaches the worker processes of a parallel encode)."""
-    from spectramesh import io
-
-    V, F = synthetic.bumpy_sphere(4)  # 2562 vertices: an encode of a few seconds
-    src = tmp_path / "big.npz"
-    io.write(src, synthetic.bend_animation(V, F, frames=24))
-    before = _digest(src)
-    out = tmp_path / "out.smsh"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "spectramesh.cli", "--quiet", "encode", str(src), "-o",
-         str(out), "--clusters", "2", "--bases", "150"],
-        stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 60
-        while not _leftovers(tmp_path):  # the temporary output: the encode has begun
-            assert proc.poll() is None, proc.stderr.read()
-            assert time.monotonic() < deadline
-            time.sleep(0.02)
-        time.sleep(0.3)
-        if group:
-            os.killpg(proc.pid, signal.SIGINT)
-        else:
-            proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
-    assert not out.exists() and _leftovers(tmp_path) == []
-    assert _digest(src) == before
+# SIGINT, SIGTERM and SIGKILL of an encode in mid-run: tests/test_faults.py.
 
 
 # --------------------------------------------------------------------------- environments
