@@ -51,7 +51,10 @@ class Animation:
     def __post_init__(self) -> None:
         self.vertices, self.faces = validate(self.vertices, self.faces)
         if self.times is not None:
-            t = np.asarray(self.times, dtype=np.float64).reshape(-1)
+            try:
+                t = np.asarray(self.times, dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"frame times are not numbers ({exc})") from None
             if t.shape[0] != self.vertices.shape[0]:
                 raise InconsistentFramesError(
                     f"{t.shape[0]} frame times for {self.vertices.shape[0]} frames"
@@ -64,7 +67,10 @@ class Animation:
                 if np.all(dt > 0) and np.ptp(dt) <= 1e-3 * dt.mean():
                     self.fps = float(1.0 / dt.mean())
         if self.fps is not None:
-            self.fps = float(self.fps)
+            try:
+                self.fps = float(self.fps)
+            except (TypeError, ValueError):
+                raise InputError(f"fps must be a positive number, got {self.fps!r}") from None
             if not np.isfinite(self.fps) or self.fps <= 0:
                 raise InputError(f"fps must be a positive number, got {self.fps}")
 

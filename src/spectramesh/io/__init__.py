@@ -24,7 +24,12 @@ import os
 from pathlib import Path
 
 from ..animation import Animation
-from ..errors import UnreadableFileError, UnsupportedFormatError, fault_from_oserror
+from ..errors import (
+    InputError,
+    UnreadableFileError,
+    UnsupportedFormatError,
+    fault_from_oserror,
+)
 from ._atomic import atomic_path
 
 # format name -> (module, reader, writer, output is a folder, writer takes any path: it
@@ -119,6 +124,11 @@ def read(path: str | os.PathLike, **options) -> Animation:
         raise UnreadableFileError(f"{path}: no such file")
     try:
         return _handler(fmt, 0)(path, **options)
+    except InputError as exc:
+        if str(path) in str(exc) or type(exc).__init__ is not InputError.__init__:
+            raise
+        # The Animation's own checks do not know the file: say which one it was.
+        raise type(exc)(f"{path}: {exc}") from None
     except OSError as exc:  # what a reader did not turn into an InputError itself
         raise fault_from_oserror(getattr(exc, "filename", None) or path, exc, "read") from exc
 

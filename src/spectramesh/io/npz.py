@@ -93,7 +93,7 @@ def read_npz(path: str | Path, **_options) -> Animation:
     try:
         with open(path, "rb") as fh:
             if fh.read(4) not in _ZIP_MAGIC:
-                raise UnreadableFileError(f"{path}: not an .npz file (not a zip archive)")
+                raise UnreadableFileError(f"{path}: not a readable .npz file (not a zip archive)")
             fh.seek(0)
             with zipfile.ZipFile(fh) as zf:
                 _check_members(zf, path)
