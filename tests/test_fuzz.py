@@ -161,11 +161,20 @@ def test_crash_reproducers_are_refused_cleanly():
     paths = sorted(p for p in (FUZZ / "crashes").iterdir() if p.suffix != ".txt"
                    and not p.name.startswith("README"))
     assert {target_of(p) for p in paths} >= {"smsh", "npz", "usda", "usdc"}
+    from spectramesh import io
+    from spectramesh.errors import InputError
+
     for path in paths:
-        data = path.read_bytes()
         t0 = time.perf_counter()
-        res = _bounded(data, target_of(path))
-        assert res.outcome not in ("FAIL", "ok"), f"{path.name}: {res.signature}\n{res.detail}"
+        if target_of(path) in ("usda", "usdc"):
+            # One crashes usd-core itself: read as users do, in the isolating child.
+            with pytest.raises(InputError):
+                io.read(path)
+        else:
+            data = path.read_bytes()
+            res = _bounded(data, target_of(path))
+            assert res.outcome not in ("FAIL", "ok"), \
+                f"{path.name}: {res.signature}\n{res.detail}"
         assert time.perf_counter() - t0 < CASE_SECONDS
 
 

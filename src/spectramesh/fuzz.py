@@ -532,6 +532,9 @@ def _limit_memory(mb: int) -> None:
     resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
 
 
+#: Targets read by usd-core, and the outcome of a case that crashes it (see _Runner.run).
+USD_TARGETS = ("usda", "usdc")
+USD_CRASH = "UsdCoreCrash"
 #: Case targets in the order of their protocol byte.
 TARGETS = ("smsh", "npz", "obj", "objtar", "pc2", "mdd", "glb", "gltf", "usda", "usdc")
 
@@ -628,6 +631,12 @@ class _Runner:
         if not line:
             code = self.proc.wait()
             self.proc = None
+            if target in USD_TARGETS and code < 0:
+                # usd-core crashed in the worker, which reads USD in-process on purpose:
+                # spectramesh.io.read isolates USD, so users get an UnreadableFileError
+                # (tests/test_faults.py). Counted apart, not a failure of spectramesh.
+                return CaseResult(USD_CRASH, f"{USD_CRASH}|{target}|signal {-code}",
+                                  time.perf_counter() - t0, deep=True)
             return CaseResult("FAIL", f"worker died ({code})", time.perf_counter() - t0,
                               f"the worker exited with status {code} (a signal if < 0)")
         res = CaseResult(**{k: (tuple(v) if k == "warned" else v)
@@ -844,6 +853,11 @@ def _record(stats: FuzzStats, res: CaseResult, case: bytes, strategy: str,
         stats.warnings[w] += 1
     new = res.signature not in stats.signatures
     stats.signatures.add(res.signature)
+    if res.outcome == USD_CRASH and crashes is not None:  # kept, to replay isolated
+        d = Path(crashes)
+        d.mkdir(parents=True, exist_ok=True)
+        (d / f"usdcrash-{hashlib.sha1(case).hexdigest()[:16]}{_suffix(target)}").write_bytes(
+            case)
     if res.outcome == "FAIL":
         sha = hashlib.sha1(case).hexdigest()[:16]
         path = None
