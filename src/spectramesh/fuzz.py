@@ -667,6 +667,7 @@ class FuzzStats:
     targets: Counter = field(default_factory=Counter)  #: cases per target
     target_outcomes: dict = field(default_factory=dict)  #: target -> Counter of outcomes
     sections: Counter = field(default_factory=Counter)  #: smsh: deep cases per section
+    mutator_errors: Counter = field(default_factory=Counter)  #: the fuzzer's own bugs
 
     def summary(self) -> str:
         rate = self.cases / self.seconds if self.seconds else 0.0
@@ -688,6 +689,8 @@ class FuzzStats:
                 f"{k} {v}" for k, v in self.sections.most_common()))
         for w, n in self.warnings.most_common(5):
             lines.append(f"warning x{n}: {w}")
+        for err, n in self.mutator_errors.most_common(5):
+            lines.append(f"mutator error x{n}: {err}")
         for sha, sig, path in self.failures:
             lines.append(f"FAILURE {sig}: {path or sha}")
         return "\n".join(lines)
@@ -702,7 +705,7 @@ class FuzzStats:
                 "failures": [list(f) for f in self.failures],
                 "slowest_case_s": round(self.slowest, 3), "targets": dict(self.targets),
                 "target_outcomes": {t: dict(c) for t, c in self.target_outcomes.items()},
-                "sections": dict(self.sections)}
+                "sections": dict(self.sections), "mutator_errors": dict(self.mutator_errors)}
 
 
 def _donors(pool: list[bytes]) -> dict[int, list[bytes]]:
@@ -792,12 +795,16 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
                 base = pool[int(rng.integers(n_seeds))]
             else:
                 base = pool[int(rng.integers(n_seeds, len(pool)))]
-            if target == "smsh":
-                case, strategy = mutate(base, rng, donors)
-            else:
-                from spectramesh.fuzz_readers import mutate_file
+            try:
+                if target == "smsh":
+                    case, strategy = mutate(base, rng, donors)
+                else:
+                    from spectramesh.fuzz_readers import mutate_file
 
-                case, strategy = mutate_file(base, target, rng, file_donors[target])
+                    case, strategy = mutate_file(base, target, rng, file_donors[target])
+            except Exception as exc:  # noqa: BLE001 - a mutator's bug must not end the run
+                stats.mutator_errors[f"{target}: {type(exc).__name__}: {exc}"[:160]] += 1
+                continue
             res = runner.run(case, target)
             new = _record(stats, res, case, strategy, crashes, target)
             stats.deep += res.deep

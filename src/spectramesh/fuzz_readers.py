@@ -295,6 +295,7 @@ def _mutate_cache(b: bytes, rng: np.random.Generator, target: str) -> bytes:
         fields = [(0, ">i"), (4, ">i"), (8, ">f")]
     else:
         return bytes(b)
+    fields = [(o, f) for o, f in fields if o + 4 <= len(b)]
     off, fmt = fields[int(rng.integers(len(fields)))]
     if fmt.endswith("i"):
         v = int(rng.choice([0, 1, -1, 2, 41, 42, 43, 1 << 30, -(1 << 31), (1 << 31) - 1]))
