@@ -551,10 +551,15 @@ def test_gltf_buffers_only_from_the_gltf_folder(tmp_path, uri):
 
 def test_usd_crash_is_a_clean_refusal():
     """A .usdc the fuzzer found that crashes usd-core (SIGSEGV) is read in a child
-    process: an UnreadableFileError, and this process lives on."""
-    path = Path(__file__).parent / "fuzz" / "crashes" / "usdc-usd-core-segfault-32dee5f5.usdc"
+    process: an UnreadableFileError, and this process lives on. The child's address space
+    is limited (1 GiB + 32 bytes a file byte)."""
+    crashes = Path(__file__).parent / "fuzz" / "crashes"
     with pytest.raises(UnreadableFileError, match="not a readable USD stage"):
-        io.read(path)
+        io.read(crashes / "usdc-usd-core-segfault-32dee5f5.usdc")
+    # 3.7 KB that made usd-core take 2.7 GB and 30 s before it refused them: refused
+    # under the isolated reader's memory limit.
+    with pytest.raises(UnreadableFileError, match="not a readable USD stage"):
+        io.read(crashes / "usdc-usd-core-2.7GB-30s-59baa700.usdc")
 
 
 def test_decode_of_a_stream_to_a_folder_that_vanished(tmp_path, small_input, capsys):

@@ -19,6 +19,7 @@ Python objects), header fields of point caches, members of tar archives.
 
 from __future__ import annotations
 
+import contextlib
 import io as _io
 import json
 import re
@@ -387,6 +388,36 @@ class ReaderWorkspace:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def _nothing():
+    yield
+
+
+@contextlib.contextmanager
+def _usd_memory_cap(size: int):
+    """The isolated USD reader's memory allowance, here in the worker: the address space
+    now plus what spectramesh.io.usd grants beyond usd-core's own import, for one read."""
+    from .io.usd import USD_MEMORY_PER_BYTE
+
+    try:
+        import resource
+
+        vm = next(int(line.split()[1]) << 10 for line in open("/proc/self/status")
+                  if line.startswith("VmSize:"))
+    except (ImportError, OSError, StopIteration, ValueError):
+        yield
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    cap = vm + (512 << 20) + USD_MEMORY_PER_BYTE * size
+    if soft != resource.RLIM_INFINITY:
+        cap = min(cap, soft)
+    resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
 def check_reader(data: bytes, target: str, ws: ReaderWorkspace):
     """Read ``data`` as a ``target`` file as the contract demands; return
     ``(outcome, signature, deep)``, outcome ``"ok"``, an InputError subclass's name, or
@@ -406,7 +437,8 @@ def check_reader(data: bytes, target: str, ws: ReaderWorkspace):
         # failure (the default isolated reader turns it into an UnreadableFileError).
         opts["isolate"] = False
     try:
-        anim = io.read(path, **opts)
+        with _usd_memory_cap(len(data)) if target in ("usda", "usdc") else _nothing():
+            anim = io.read(path, **opts)
     except EnvironmentFault as exc:  # nothing in the environment fails here: a bug
         raise AssertionError(f"EnvironmentFault from a {target} reader: {exc}") from exc
     except InputError as exc:

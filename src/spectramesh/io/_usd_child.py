@@ -24,8 +24,25 @@ def main(argv: list[str]) -> int:
     from .usd import read_here
 
     opts = json.loads(argv[0])
+    if opts.get("memory"):
+        import resource
+
+        import pxr.Usd  # noqa: F401 - imported (and mapped) before the limit
+        import pxr.UsdGeom  # noqa: F401
+
+        _, hard = resource.getrlimit(resource.RLIMIT_AS)
+        limit = int(opts["memory"])
+        if hard != resource.RLIM_INFINITY:
+            limit = min(limit, hard)
+        resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
     try:
         anim = read_here(Path(opts["path"]), opts["prim"], opts["world"], opts["fps"])
+    except MemoryError:
+        sys.stderr.write("\n" + json.dumps({"class": "UnreadableFileError", "message": (
+            f"{opts['path']}: not a readable USD stage (reading it would need more than the "
+            f"memory limit of {int(opts['memory']) >> 20} MiB; memory_limit= raises it)")})
+            + "\n")
+        return 3
     except (SpectrameshError, OSError) as exc:
         err = {"class": type(exc).__name__, "message": str(exc)}
         if isinstance(exc, OSError) and exc.errno is not None:

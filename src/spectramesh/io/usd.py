@@ -38,8 +38,14 @@ def _pxr():
 # --------------------------------------------------------------------------- reading
 
 
+#: Address space of the isolated reader: this much, plus USD_MEMORY_PER_BYTE a file byte.
+USD_MEMORY_BASE = 1 << 30
+USD_MEMORY_PER_BYTE = 32
+
+
 def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = False,
-             fps: float | None = None, isolate: bool = True, **_ignored) -> Animation:
+             fps: float | None = None, isolate: bool = True,
+             memory_limit: int | str | None = None, **_ignored) -> Animation:
     """Read an animated mesh from a USD stage (``.usd``, ``.usda``, ``.usdc``, ``.usdz``).
 
     Parameters
@@ -62,6 +68,11 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
         usd-core 26.11, found by the fuzzer), which would end the caller's process;
         isolated, that is an :class:`~spectramesh.errors.UnreadableFileError`. Costs
         about half a second (a Python start and usd-core's import).
+    memory_limit : int or str, optional
+        Address-space limit of the isolated reader, bytes or a size (``"4G"``); default
+        1 GiB plus 32 bytes a byte of the file; 0 for none. A 3.7 KB damaged crate file
+        made usd-core take 2.7 GB and 30 s before refusing it; under the limit it is
+        refused in about a second.
 
     Returns
     -------
@@ -79,7 +90,15 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
     """
     path = Path(path)
     if isolate:
-        return _read_isolated(path, prim, world, fps)
+        if memory_limit is None:
+            try:
+                size = path.stat().st_size
+            except OSError:
+                size = 0
+            memory_limit = USD_MEMORY_BASE + USD_MEMORY_PER_BYTE * size
+        from ..codec.limits import parse_size
+
+        return _read_isolated(path, prim, world, fps, parse_size(memory_limit))
     return read_here(path, prim, world, fps)
 
 
@@ -98,8 +117,9 @@ def read_here(path: Path, prim, world: bool, fps) -> Animation:
                                   f"({_describe(exc)})") from None
 
 
-def _read_isolated(path: Path, prim, world: bool, fps) -> Animation:
-    """Run :func:`read_here` in a child process; a crash of usd-core there is a bad file."""
+def _read_isolated(path: Path, prim, world: bool, fps, memory: int) -> Animation:
+    """Run :func:`read_here` in a child process under an address-space limit of
+    ``memory`` bytes (0: none); a crash of usd-core there is a bad file."""
     import io as _io
     import json
     import signal
@@ -109,16 +129,21 @@ def _read_isolated(path: Path, prim, world: bool, fps) -> Animation:
     from .. import errors
     from ..codec.parallel import child_env
 
-    args = json.dumps({"path": str(path), "prim": prim, "world": bool(world), "fps": fps})
+    args = json.dumps({"path": str(path), "prim": prim, "world": bool(world), "fps": fps,
+                       "memory": int(memory)})
+    # One USD worker thread and two malloc arenas: the address space then does not grow
+    # with the machine's core count, and the limit means the same everywhere.
+    env = child_env(dict(os.environ, PXR_WORK_THREAD_LIMIT="1", MALLOC_ARENA_MAX="2"))
     proc = subprocess.run([sys.executable, "-m", "spectramesh.io._usd_child", args],
-                          capture_output=True, env=child_env())
+                          capture_output=True, env=env)
     if proc.returncode < 0:
         try:
             name = signal.Signals(-proc.returncode).name
         except ValueError:
             name = f"signal {-proc.returncode}"
         raise UnreadableFileError(f"{path}: not a readable USD stage (usd-core crashed "
-                                  f"reading it: {name})")
+                                  f"reading it: {name}; memory limit {memory >> 20} MiB, "
+                                  "memory_limit= raises it)")
     if proc.returncode != 0:
         lines = proc.stderr.decode("utf-8", "replace").strip().splitlines()
         try:
