@@ -194,7 +194,9 @@ def _read_usd(path: Path, prim, world: bool, fps) -> Animation:
     frames = []
     for code in codes:
         value = points_attr.Get(code)
-        P = np.asarray(value, dtype=np.float64).reshape(-1, 3) if value is not None else None
+        with np.errstate(invalid="ignore"):  # a signalling NaN: refused by Animation
+            P = np.asarray(value, dtype=np.float64).reshape(-1, 3) if value is not None \
+                else None
         if P is None or P.shape[0] == 0:
             raise EmptyAnimationError(f"{where}: no points")
         if frames and P.shape[0] != frames[0].shape[0]:
