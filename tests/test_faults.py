@@ -552,7 +552,7 @@ def test_gltf_buffers_only_from_the_gltf_folder(tmp_path, uri):
 def test_usd_crash_is_a_clean_refusal():
     """A .usdc the fuzzer found that crashes usd-core (SIGSEGV) is read in a child
     process: an UnreadableFileError, and this process lives on. The child's address space
-    is limited (1 GiB + 32 bytes a file byte)."""
+    may grow by 512 MiB + 32 bytes a file byte."""
     crashes = Path(__file__).parent / "fuzz" / "crashes"
     with pytest.raises(UnreadableFileError, match="not a readable USD stage"):
         io.read(crashes / "usdc-usd-core-segfault-32dee5f5.usdc")

@@ -2,8 +2,11 @@
 
 Every failure is one line on stderr and a distinct exit code (see
 :mod:`spectramesh.errors`): 2 usage, 3 bad input, 4 corrupt stream, 5 environment (out of
-space, permission denied, ...), 6 stream beyond a decoder limit, 1 internal.
-``--debug`` shows the traceback.
+space, permission denied, ...), 6 stream beyond a decoder limit, 1 internal; SIGTERM is
+unwound like Ctrl-C (exit 143). ``--debug`` shows the traceback. What the commands share
+(global options, the loop over several inputs, JSON records, progress, output names) is in
+:mod:`spectramesh.cli_base`;
+``encode`` and ``decode`` in :mod:`spectramesh.cli_codec`.
 """
 
 from __future__ import annotations
@@ -20,53 +23,27 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .errors import EnvironmentFault, SpectrameshError, UsageError
+from .cli_base import (
+    Parser,
+    add_json_option,
+    error_line,
+    json_default,
+    progress_for,
+    say,
+)
+from .cli_base import add_read_options as _add_read_options
+from .cli_base import read_options as _read_options
+from .errors import SpectrameshError, UsageError
 
-
-class _Parser(argparse.ArgumentParser):
-    """argparse that raises :class:`UsageError` instead of exiting, so errors are uniform."""
-
-    def error(self, message):  # noqa: D401 - argparse API
-        where = self.prog.removeprefix("spectramesh").strip()
-        raise UsageError(f"{where}: {message}" if where else message)
-
-
-def _read_options(args) -> dict:
-    opts = {}
-    for key in ("animation", "fps", "weld", "mesh", "prim", "node"):
-        v = getattr(args, key, None)
-        if v not in (None, False):
-            opts[key] = v
-    return opts
-
-
-def _add_read_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--animation", metavar="NAME", help="glTF clip by name (default: the first)")
-    p.add_argument("--fps", type=float,
-                   help="frame rate: glTF sampling rate (default 30); OBJ/PC2/MDD/USD override")
-    p.add_argument("--weld", action="store_true",
-                   help="glTF: merge seam duplicates sharing rest position and skin")
-    p.add_argument("--mesh", metavar="FILE", help="PC2/MDD: the mesh that gives the faces")
-    p.add_argument("--prim", metavar="PATH", help="USD: the mesh prim to read")
-    p.add_argument("--node", metavar="NAME",
-                   help="glTF: the mesh node (index, node or mesh name, or 'all')")
+# The sub-parsers' class: every command made with it takes the global options too.
+_Parser = Parser
 
 
 def _emit(obj, as_json: bool, lines: list[str]) -> None:
     if as_json:
-        print(json.dumps(obj, indent=2, sort_keys=False, default=_json_default))
+        print(json.dumps(obj, indent=2, sort_keys=False, default=json_default))
     else:
         print("\n".join(lines))
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 # --------------------------------------------------------------------------- info
@@ -104,10 +81,10 @@ def _cmd_info(args) -> int:
 
     path = Path(args.file)
     if path.suffix.lower() == ".smsh":
-        from .cli_codec import _read_stream
+        from .cli_base import read_input_bytes
         from .codec import stream_info
 
-        info = stream_info(_read_stream(str(path)))
+        info = stream_info(read_input_bytes(str(path)))
         info = {"path": str(path), "format": "smsh", **info}
         _emit(info, args.json, _info_lines(info))
         return 0
@@ -121,7 +98,8 @@ def _cmd_info(args) -> int:
                 "note": "not an animation format spectramesh reads"}
         _emit(info, args.json, [f"{path}: {info['bytes']} bytes, not an animation"])
         return 0
-    anim = io.read(path, **_read_options(args))
+    with progress_for(args, str(path)).step("read"):
+        anim = io.read(path, **_read_options(args))
     info = {"path": str(path), "format": fmt, **animation_summary(anim)}
     _emit(info, args.json, _info_lines(info))
     return 0
@@ -155,12 +133,13 @@ def _cmd_convert(args) -> int:
     from . import io
 
     t0 = time.perf_counter()
-    anim = io.read(args.input, **_read_options(args))
-    io.write(args.output, anim, force=args.force)
-    if not args.quiet:
-        print(f"{args.input} -> {args.output}: {anim.n_frames} frames, {anim.n_vertices} "
-              f"vertices, {anim.n_faces} faces ({time.perf_counter() - t0:.2f} s)",
-              file=sys.stderr)
+    progress = progress_for(args, args.input)
+    with progress.step("read"):
+        anim = io.read(args.input, **_read_options(args))
+    with progress.step("write"):
+        io.write(args.output, anim, force=args.force)
+    say(args, f"{args.input} -> {args.output}: {anim.n_frames} frames, {anim.n_vertices} "
+        f"vertices, {anim.n_faces} faces ({time.perf_counter() - t0:.2f} s)")
     return 0
 
 
@@ -204,8 +183,10 @@ def evaluate(original, decoded, *, stream_bytes: int | None = None, neighbours="
 def _cmd_eval(args) -> int:
     from . import io
 
-    original = io.read(args.original, **_read_options(args))
-    decoded = io.read(args.decoded, **_read_options(args))
+    progress = progress_for(args, args.decoded)
+    with progress.step("read"):
+        original = io.read(args.original, **_read_options(args))
+        decoded = io.read(args.decoded, **_read_options(args))
     size = Path(args.stream).stat().st_size if args.stream else None
     neighbours = args.neighbours
     if neighbours != "ring1":
@@ -214,7 +195,8 @@ def _cmd_eval(args) -> int:
         except ValueError:
             msg = f"--neighbours must be 'ring1' or a radius, got {neighbours!r}"
             raise UsageError(msg) from None
-    res = evaluate(original, decoded, stream_bytes=size, neighbours=neighbours)
+    with progress.step("quality"):
+        res = evaluate(original, decoded, stream_bytes=size, neighbours=neighbours)
     lines = [f"KG {res['kg']:.4f} %  LR {res['lr']:.6g}  LR_rel {res['lr_rel']:.4f} %  "
              f"STED {res['sted']:.6g}  RMS {res['rms_bbox']:.4f} %  max {res['max_bbox']:.4f} %"
              + (f"  bpvf {res['bpvf']:.4f}" if "bpvf" in res else "")]
@@ -222,20 +204,73 @@ def _cmd_eval(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- report
+
+
+def _add_report_command(sub) -> None:
+    """Register ``spectramesh report ORIGINAL STREAM -o report.html``."""
+    s = sub.add_parser("report", help="HTML report: figures, charts, side-by-side player")
+    s.add_argument("original", help="the animation that was encoded")
+    s.add_argument("stream", help="the .smsh stream")
+    s.add_argument("-o", "--output", required=True, help="the .html file to write")
+    s.add_argument("-f", "--force", action="store_true", help="overwrite the output")
+    s.add_argument("--rd", metavar="CSV", help="rd.csv of `bench rd`: draw this stream's "
+                   "point against its curves")
+    s.add_argument("--rd-sequence", metavar="NAME",
+                   help="the sequence of the rd.csv to compare with (default: the one of "
+                   "the same frame and vertex counts)")
+    s.add_argument("--budget", type=float, default=30.0, metavar="MB",
+                   help="largest file size; the player's frames are subsampled to fit "
+                   "(default 30)")
+    s.add_argument("--bits", type=int, default=16, metavar="B",
+                   help="quantisation of the player's positions, 8..16 (default 16)")
+    s.add_argument("--encode-seconds", type=float, metavar="S",
+                   help="the encode time to show (a stream does not record it)")
+    s.add_argument("--up", choices=("y", "z"), default="y", help="the player's up axis")
+    s.add_argument("--title", help="page title (default: the clip's name)")
+    _add_read_options(s)
+    s.set_defaults(func=_cmd_report)
+
+
+def _cmd_report(args) -> int:
+    from .htmlreport import report
+    from .htmlreport.page import ordinal
+
+    t0 = time.perf_counter()
+    res = report(args.original, args.stream, args.output, rd=args.rd,
+                 rd_sequence=args.rd_sequence, budget_mb=args.budget,
+                 position_bits=args.bits, encode_seconds=args.encode_seconds, up=args.up,
+                 title=args.title, read_options=_read_options(args), force=args.force)
+    if not args.quiet:
+        shown = (f"all {res.frames} frames" if res.stride == 1 else
+                 f"{res.frames_shown} of {res.frames} frames (every {ordinal(res.stride)})")
+        f = res.figures
+        print(f"{res.path}: {res.bytes / 1e6:.2f} MB, {shown} in the player; KG "
+              f"{f['kg']:.4g} %, LR {f['lr']:.4g}, STED {f['sted']:.4g} "
+              f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Return the argument parser of the ``spectramesh`` command."""
-    p = _Parser(prog="spectramesh", description="Animated triangle mesh codec and tools.")
+    """Return the argument parser of the ``spectramesh`` command.
+
+    Every parser is a :class:`~spectramesh.cli_base.Parser`, which adds the global options
+    (``-q``, ``-v``, ``--debug``) itself: a command added here needs nothing more for
+    them to work before or after its name.
+    """
+    p = Parser(prog="spectramesh", description="Animated triangle mesh codec and tools.",
+               epilog="Exit codes: 0 success, 1 internal error, 2 usage error, 3 bad input, "
+               "4 corrupt stream; with several inputs, the highest code among the failed "
+               "ones.")
     p.add_argument("-V", "--version", action="version", version=f"spectramesh {__version__}")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress or summary lines")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
 
     s = sub.add_parser("info", help="describe an animation file or a .smsh stream")
     s.add_argument("file")
-    s.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json_option(s)
     _add_read_options(s)
     s.set_defaults(func=_cmd_info)
 
@@ -250,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("original")
     s.add_argument("decoded")
     s.add_argument("--stream", metavar="FILE", help="the stream, to report bpvf")
-    s.add_argument("--json", action="store_true", help="machine-readable output")
+    add_json_option(s)
     s.add_argument("--neighbours", default="ring1",
                    help="LR neighbourhood: 'ring1' (default) or an epsilon radius")
     _add_read_options(s)
@@ -267,6 +302,7 @@ def _add_codec_commands(sub) -> None:
 
     cli_codec.register(sub)
     bench_cli.register(sub)
+    _add_report_command(sub)
 
 
 class _Terminated(KeyboardInterrupt):
@@ -280,22 +316,18 @@ def _on_sigterm(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code."""
     argv = sys.argv[1:] if argv is None else argv
-    debug = "--debug" in argv
+    debug = "--debug" in argv  # before parsing, so that a usage error can show it too
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
+        debug = args.debug
         if args.command is None:
             parser.print_help(sys.stderr)
             return UsageError.exit_code
         return int(args.func(args) or 0)
-    except SpectrameshError as exc:
-        if debug:
-            traceback.print_exc()
-        print(f"spectramesh: error: {exc}", file=sys.stderr)
-        return exc.exit_code
     except _Terminated:
         print("spectramesh: terminated", file=sys.stderr)
         return 128 + signal.SIGTERM
@@ -304,18 +336,12 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
-    except Exception as exc:
+    except Exception as exc:  # a SpectrameshError, or a bug: one line unless --debug
         if debug:
             traceback.print_exc()
-        if isinstance(exc, OSError) and exc.errno is not None:
-            # The system refused something no reader or writer wrapped: not a bug.
-            fault = EnvironmentFault(exc.filename or "(file unknown)", exc, "access")
-            print(f"spectramesh: error: {fault}", file=sys.stderr)
-            return fault.exit_code
-        # a bug: one line unless --debug
-        print(f"spectramesh: internal error: {type(exc).__name__}: {exc} "
-              "(run with --debug for the traceback)", file=sys.stderr)
-        return 1
+        code, line = error_line(exc)
+        print(line, file=sys.stderr)
+        return code
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

@@ -482,7 +482,8 @@ def seed_streams() -> list[bytes]:
 
     One icosphere of 4 frames; a bumpy sphere in 3 clusters (temporal predictors); an
     open sheet with average key-frames and no deformation transfer; a mesh with an
-    unreferenced vertex (ISOLATED), a name and frame times (METADATA). About 2 s.
+    unreferenced vertex (ISOLATED), a name and frame times (METADATA); format 1.1's
+    spectral and vertex PCA tools (TOOLS, trajectory blocks) in both layouts. About 3 s.
     """
     import spectramesh
     from spectramesh import synthetic
@@ -507,6 +508,13 @@ def seed_streams() -> list[bytes]:
     a = synthetic.bend_animation(V, F, frames=5, seed=2)
     a = Animation(a.vertices, a.faces, times=np.arange(5) / 24.0, name="seed ∂")
     out.append(spectramesh.encode(a, clusters=2, bases=12, workers=1))
+    # Format 1.1 tools (a TOOLS section, trajectory blocks): spectral and vertex PCA.
+    V, F = synthetic.bumpy_sphere(1, seed=3)
+    b = synthetic.bend_animation(V, F, frames=8, seed=3)
+    for tool, extra in (("spectral", {"bases": 12}), ("vertex", {})):
+        for layout in ("trajectory", "shape"):
+            out.append(spectramesh.encode(b, clusters=2, tool=tool, rank=3, layout=layout,
+                                          workers=1, **extra))
     return out
 
 

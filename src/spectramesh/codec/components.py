@@ -35,7 +35,7 @@ from scipy.sparse.csgraph import connected_components
 from ..coding.keyframes import MAX_BITS, _quantize, dequantize, quantization_grid
 from ..geometry.laplacian import cotmatrix
 
-__all__ = ["keyframe_bits", "null_band", "separate_merged_vertices"]
+__all__ = ["band_steps", "keyframe_bits", "null_band", "separate_merged_vertices"]
 
 
 def _edges(F: np.ndarray) -> np.ndarray:
@@ -288,3 +288,14 @@ def null_band(basis, bands: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, 
             new_steps.append(float(steps[band_of[b]]))
     new_bounds.append(k)
     return np.array(new_bounds, dtype=np.int64), np.array(new_steps, dtype=np.float64)
+
+
+def band_steps(basis, q: float, tilt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return the bands and steps of a cluster's coefficients: the octave bands and
+    tilted steps of :mod:`~spectramesh.coding.coefficients` from the step ``q``, with the
+    null modes of small components in bands of their own (:func:`null_band`). The
+    bands depend on the basis alone, not on ``q``."""
+    from ..coding.coefficients import default_bands, default_steps
+
+    bands = default_bands(basis.k)
+    return null_band(basis, bands, default_steps(q, bands, tilt=tilt))

@@ -151,7 +151,7 @@ class DecodeCost:
     frames : int
         Frames to be decoded.
     max_bases : int
-        The largest basis of the clusters to be decoded.
+        The largest basis of the clusters to be decoded (0 when none has one).
     vertices_x_bases : int
         ``vertices * max_bases``: one cluster's basis.
     frames_x_vertices : int
@@ -180,8 +180,20 @@ class DecodeCost:
         return {k: int(v) for k, v in self.__dict__.items()}
 
 
-def _cluster_bytes(V: int, k: int, n: int) -> int:
-    return _PER_VK * V * k + _PER_NV * n * V
+def _spectral(c) -> bool:
+    """Whether a cluster builds a basis (format 1.1 tools; 1.0 clusters all do)."""
+    tool = getattr(c, "tool", None)
+    return True if tool is None else bool(tool.spectral)
+
+
+def _cluster_bytes(V: int, c, n: int) -> int:
+    """A cluster's share: its basis and n decoded frames; a vertex-domain cluster
+    (format 1.1 VERTEX_PCA) has no basis but decodes its whole block of all its frames,
+    whose factors have at most min(V, 3 frames) columns."""
+    if _spectral(c):
+        return _PER_VK * V * int(c.k) + _PER_NV * n * V
+    m = int(c.frames.size)
+    return _PER_NV * m * V + 8 * V * min(V, 3 * m)
 
 
 def decode_cost(stream, frames: np.ndarray | None = None, workers: int = 1, *,
@@ -208,9 +220,9 @@ def decode_cost(stream, frames: np.ndarray | None = None, workers: int = 1, *,
     counts = np.bincount(stream.labels[sel], minlength=len(stream.clusters)) if sel.size \
         else np.zeros(len(stream.clusters), dtype=np.int64)
     out_frames = min(int(sel.size), 1) if streaming else int(sel.size)
-    per = sorted((_cluster_bytes(V, int(c.k), min(int(n), 1) if streaming else int(n))
+    per = sorted((_cluster_bytes(V, c, min(int(n), 1) if streaming else int(n))
                   for c, n in zip(stream.clusters, counts, strict=True) if n), reverse=True)
-    ks = [int(c.k) for c, n in zip(stream.clusters, counts, strict=True) if n]
+    ks = [int(c.k) for c, n in zip(stream.clusters, counts, strict=True) if n and _spectral(c)]
     w = max(1, min(int(workers), len(per) or 1))
     fixed = _PER_V * V + _PER_FV * out_frames * V
     return DecodeCost(

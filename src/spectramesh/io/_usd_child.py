@@ -14,6 +14,18 @@ import sys
 from pathlib import Path
 
 
+def _address_space() -> int:
+    """This process's virtual size in bytes (0 where /proc does not say)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) << 10
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0
+
+
 def main(argv: list[str]) -> int:
     from ..codec.parallel import die_with_parent
 
@@ -31,7 +43,9 @@ def main(argv: list[str]) -> int:
         import pxr.UsdGeom  # noqa: F401
 
         _, hard = resource.getrlimit(resource.RLIMIT_AS)
-        limit = int(opts["memory"])
+        # The allowance is on top of this process's address space after its imports
+        # (which differs between machines and library builds).
+        limit = _address_space() + int(opts["memory"])
         if hard != resource.RLIM_INFINITY:
             limit = min(limit, hard)
         resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
@@ -39,8 +53,8 @@ def main(argv: list[str]) -> int:
         anim = read_here(Path(opts["path"]), opts["prim"], opts["world"], opts["fps"])
     except MemoryError:
         sys.stderr.write("\n" + json.dumps({"class": "UnreadableFileError", "message": (
-            f"{opts['path']}: not a readable USD stage (reading it would need more than the "
-            f"memory limit of {int(opts['memory']) >> 20} MiB; memory_limit= raises it)")})
+            f"{opts['path']}: not a readable USD stage (reading it would need more than "
+            f"{int(opts['memory']) >> 20} MiB; memory_limit= raises the limit)")})
             + "\n")
         return 3
     except (SpectrameshError, OSError) as exc:

@@ -38,8 +38,9 @@ def _pxr():
 # --------------------------------------------------------------------------- reading
 
 
-#: Address space of the isolated reader: this much, plus USD_MEMORY_PER_BYTE a file byte.
-USD_MEMORY_BASE = 1 << 30
+#: Memory the isolated reader may add to its address space after its imports: this much,
+#: plus USD_MEMORY_PER_BYTE a byte of the file.
+USD_MEMORY_BASE = 512 << 20
 USD_MEMORY_PER_BYTE = 32
 
 
@@ -69,10 +70,10 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
         isolated, that is an :class:`~spectramesh.errors.UnreadableFileError`. Costs
         about half a second (a Python start and usd-core's import).
     memory_limit : int or str, optional
-        Address-space limit of the isolated reader, bytes or a size (``"4G"``); default
-        1 GiB plus 32 bytes a byte of the file; 0 for none. A 3.7 KB damaged crate file
-        made usd-core take 2.7 GB and 30 s before refusing it; under the limit it is
-        refused in about a second.
+        Memory the isolated reader may add to its address space after its imports,
+        bytes or a size (``"4G"``); default 512 MiB plus 32 bytes a byte of the file; 0
+        for no limit. A 3.7 KB damaged crate file made usd-core take 2.7 GB and 30 s
+        before refusing it; under the limit it is refused in seconds.
 
     Returns
     -------
@@ -142,8 +143,8 @@ def _read_isolated(path: Path, prim, world: bool, fps, memory: int) -> Animation
         except ValueError:
             name = f"signal {-proc.returncode}"
         raise UnreadableFileError(f"{path}: not a readable USD stage (usd-core crashed "
-                                  f"reading it: {name}; memory limit {memory >> 20} MiB, "
-                                  "memory_limit= raises it)")
+                                  f"reading it: {name}; with at most {memory >> 20} MiB, "
+                                  "which memory_limit= raises)")
     if proc.returncode != 0:
         lines = proc.stderr.decode("utf-8", "replace").strip().splitlines()
         try:
