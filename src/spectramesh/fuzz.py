@@ -676,6 +676,7 @@ class FuzzStats:
     target_outcomes: dict = field(default_factory=dict)  #: target -> Counter of outcomes
     sections: Counter = field(default_factory=Counter)  #: smsh: deep cases per section
     mutator_errors: Counter = field(default_factory=Counter)  #: the fuzzer's own bugs
+    interrupted: bool = False  #: stopped by Ctrl-C or SIGTERM before its budget
 
     def summary(self) -> str:
         rate = self.cases / self.seconds if self.seconds else 0.0
@@ -713,7 +714,8 @@ class FuzzStats:
                 "failures": [list(f) for f in self.failures],
                 "slowest_case_s": round(self.slowest, 3), "targets": dict(self.targets),
                 "target_outcomes": {t: dict(c) for t, c in self.target_outcomes.items()},
-                "sections": dict(self.sections), "mutator_errors": dict(self.mutator_errors)}
+                "sections": dict(self.sections), "mutator_errors": dict(self.mutator_errors),
+                "interrupted": self.interrupted}
 
 
 def _donors(pool: list[bytes]) -> dict[int, list[bytes]]:
@@ -826,6 +828,8 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
                 next_log += 30.0
                 log(f"... {stats.cases} cases, {time.perf_counter() - t0:.0f} s, "
                     f"{len(stats.failures)} failure(s), {len(stats.signatures)} outcomes")
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop, and keep the figures so far
+        stats.interrupted = True
     finally:
         runner.stop()
         stats.seconds = time.perf_counter() - t0
@@ -927,6 +931,10 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             runner.stop()
         return 1 if bad else 0
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)  # a bounded campaign's kill keeps its figures
     targets = _parse_targets(args.targets)
     seeds = load_corpus(args.corpus)
     if not args.no_fresh:
