@@ -259,9 +259,10 @@ def atomic_path(
             os.close(fd)
 
 
-#: errno values of a link(2) that this system or file system does not support
-_NO_LINK = {errno.EXDEV, errno.EPERM, errno.ENOENT, errno.EOPNOTSUPP, errno.ENOSYS,
-            errno.EINVAL, errno.EMLINK}
+#: errno values of a link through /proc that this system or file system does not allow
+#: (a /proc mounted with hidepid, a sandbox): the copy that follows reports a real refusal
+_NO_LINK = {errno.EXDEV, errno.EPERM, errno.EACCES, errno.ENOENT, errno.EOPNOTSUPP,
+            errno.ENOSYS, errno.EINVAL, errno.EMLINK}
 
 
 def _named_temp(target: Path, parent: Path) -> Path:
