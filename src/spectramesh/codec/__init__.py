@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from .decoder import ClusterState, Decoder, ParsedStream, decode, decode_frames, stream_info
 from .encoder import encode
+from .limits import DecodeCost, DecodeLimits
 from .params import DecoderFlags, EncodeParams
 
-__all__ = ["ClusterState", "Decoder", "DecoderFlags", "EncodeParams", "ParsedStream", "decode",
-           "decode_frames", "encode", "stream_info"]
+__all__ = ["ClusterState", "DecodeCost", "DecodeLimits", "Decoder", "DecoderFlags",
+           "EncodeParams", "ParsedStream", "decode", "decode_frames", "encode", "stream_info"]
