@@ -71,6 +71,9 @@ MAGIC = b"SMSH\r\n"
 HEADER_SIZE = 26
 SECTION_HEAD = 12
 DEFAULT_CASE_SECONDS = 10.0
+#: How long a fresh worker may take to import everything and say it is ready.
+STARTUP_SECONDS = 300.0
+_READY = '{"ready": true}'
 DEFAULT_MEMORY_MB = 2048
 
 # Values at the edges of what fields hold: limits, powers of two and their neighbours.
@@ -578,6 +581,8 @@ def _serve(case_seconds: float) -> int:
 
     signal.signal(signal.SIGALRM, on_alarm)
     inp, out = sys.stdin.buffer, sys.stdout
+    out.write(_READY + "\n")  # imports done: the driver's bounds start with the cases
+    out.flush()
     while True:
         head = inp.read(5)
         if len(head) < 5:
@@ -611,6 +616,13 @@ class _Runner:
             [sys.executable, "-m", "spectramesh.fuzz", "--worker",
              "--case-seconds", str(self.case_seconds), "--memory-mb", str(self.memory_mb)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        # Its start-up (imports of numpy, scipy, usd-core: seconds, more on a loaded
+        # machine) is not part of any case's time bound.
+        ready, _, _ = select.select([self.proc.stdout], [], [], STARTUP_SECONDS)
+        line = self.proc.stdout.readline() if ready else b""
+        if line.strip() != _READY.encode():
+            self.stop()
+            raise RuntimeError(f"the fuzz worker did not start within {STARTUP_SECONDS} s")
 
     def stop(self) -> None:
         if self.proc is not None:

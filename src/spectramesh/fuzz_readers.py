@@ -402,8 +402,8 @@ def _usd_memory_cap(size: int):
     try:
         import resource
 
-        vm = next(int(line.split()[1]) << 10 for line in open("/proc/self/status")
-                  if line.startswith("VmSize:"))
+        with open("/proc/self/status") as fh:
+            vm = next(int(line.split()[1]) << 10 for line in fh if line.startswith("VmSize:"))
     except (ImportError, OSError, StopIteration, ValueError):
         yield
         return

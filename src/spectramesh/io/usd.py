@@ -211,7 +211,11 @@ def _read_usd(path: Path, prim, world: bool, fps) -> Animation:
 
     F = _triangles(mesh, codes, where, frames[0].shape[0])
     tcps = float(stage.GetTimeCodesPerSecond())
-    times = np.asarray(samples) / tcps if samples else None
+    if not (np.isfinite(tcps) and tcps > 0):
+        raise UnreadableFileError(f"{path}: timeCodesPerSecond is {tcps}, not a positive "
+                                  "number")
+    with np.errstate(over="ignore"):  # times beyond float64: refused by Animation
+        times = np.asarray(samples) / tcps if samples else None
     default = stage.GetDefaultPrim()
     name = default.GetCustomDataByKey("spectramesh:name") if default else None
     anim = Animation(np.stack(frames), F, times=times, fps=fps, name=name or path.stem)
