@@ -21,15 +21,26 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("SPECTRAMESH_DATA", ROOT.parent / "shared" / "data"))
 OUT = ROOT / "docs" / "benchmarks.md"
 
-#: (sequence, file, clusters, bases, note): the paper's settings where it gives them
-#: (Tables 2 and 3), the codec's defaults elsewhere.
+#: (sequence, file, encode parameters, note): the paper's settings where it gives them
+#: (Tables 2 and 3) or format 1.0's defaults (the fixed predictive coder: "before"), and
+#: the encoder's own choice without any option (rate control at its default KG: "after").
 CODEC_RUNS = [
-    ("horse_gallop", "horse_gallop/horse_gallop.npz", 2, 800,
-     "paper Table 2/3: 2 clusters, 800 bases"),
-    ("samba", "samba/samba.npz", 6, 600, "paper Table 2/3: 6 clusters, 600 bases"),
-    ("jump", "jump/jump.npz", None, None, "not in the paper's tables: codec defaults"),
-    ("chicken_crossing", "chicken_crossing/chicken_crossing.npz", None, None,
-     "not in the paper: codec defaults"),
+    ("horse_gallop", "horse_gallop/horse_gallop.npz", {"clusters": 2, "bases": 800},
+     "paper Table 2/3: 2 clusters, 800 bases (format 1.0 coder)"),
+    ("horse_gallop", "horse_gallop/horse_gallop.npz", {}, "no option: rate control"),
+    ("samba", "samba/samba.npz", {"clusters": 6, "bases": 600},
+     "paper Table 2/3: 6 clusters, 600 bases (format 1.0 coder)"),
+    ("samba", "samba/samba.npz", {}, "no option: rate control"),
+    ("jump", "jump/jump.npz", {"clusters": 7, "bases": 1000},
+     "format 1.0 defaults (7 clusters, 1000 bases)"),
+    ("jump", "jump/jump.npz", {}, "no option: rate control"),
+    ("chicken_crossing", "chicken_crossing/chicken_crossing.npz",
+     {"clusters": 10, "bases": 1000}, "format 1.0 defaults (10 clusters, 1000 bases)"),
+    ("chicken_crossing", "chicken_crossing/chicken_crossing.npz", {},
+     "no option: rate control"),
+    ("cesium_man_welded", "cesium_man/cesium_man_welded.npz", {"clusters": 2, "bases": 779},
+     "format 1.0 defaults (2 clusters, 779 bases)"),
+    ("cesium_man_welded", "cesium_man/cesium_man_welded.npz", {}, "no option: rate control"),
 ]
 
 _CHILD = r"""
@@ -39,12 +50,7 @@ die_with_parent()  # never outlive the benchmark (kill -9 included)
 import numpy as np
 from spectramesh import codec, io, metrics
 from spectramesh.cli import evaluate
-path, clusters, bases = sys.argv[1], sys.argv[2], sys.argv[3]
-params = {}
-if clusters != "None":
-    params["clusters"] = int(clusters)
-if bases != "None":
-    params["bases"] = int(bases)
+path, params = sys.argv[1], json.loads(sys.argv[2])
 anim = io.read(path)
 t0 = time.perf_counter(); stats = {}
 data = codec.encode(anim, stats=stats, **params)
@@ -54,7 +60,10 @@ dec = codec.decode(data)
 t_dec = time.perf_counter() - t0
 res = evaluate(anim, dec, stream_bytes=len(data))
 info = codec.stream_info(data)
-res.update(encode_s=t_enc, decode_s=t_dec, clusters=stats["clusters"], bases=max(stats["bases"]),
+plan = stats["plan"]
+res.update(encode_s=t_enc, decode_s=t_dec, clusters=stats["clusters"], plan=plan,
+           bases=max(stats["bases"]) if stats.get("bases") else None,
+           rank=plan.get("rank"), tool=plan["tool"],
            bpvf_without_connectivity=info["bpvf_without_connectivity"],
            sections={k: v["bpvf"] for k, v in info["sections"].items()},
            faces_exact=bool(np.array_equal(dec.faces, anim.faces)),
@@ -73,8 +82,8 @@ def machine() -> str:
             f"Python {v.get('python')}, numpy {v.get('numpy')}, scipy {v.get('scipy')}")
 
 
-def run_codec(path: Path, clusters, bases) -> dict:
-    proc = subprocess.run([sys.executable, "-c", _CHILD, str(path), str(clusters), str(bases)],
+def run_codec(path: Path, params: dict) -> dict:
+    proc = subprocess.run([sys.executable, "-c", _CHILD, str(path), json.dumps(params)],
                           capture_output=True, text=True, timeout=3600, env=child_env())
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
@@ -82,10 +91,19 @@ def run_codec(path: Path, clusters, bases) -> dict:
     raise RuntimeError(f"benchmark of {path} failed:\n{proc.stderr[-2000:]}")
 
 
+def _setting(r: dict) -> str:
+    tool = r.get("tool", "predictive")
+    if tool == "vertex_pca":
+        return f"vertex PCA: rank {r.get('rank')}"
+    if tool == "spectral_pca":
+        return f"spectral PCA: {r['clusters']} × {r['bases']}, rank {r.get('rank')}"
+    return f"predictive: {r['clusters']} × {r['bases']}"
+
+
 def codec_table(results: list[tuple[str, str, dict | None]]) -> list[str]:
     sec = ["KEYFRAMES", "CONNECTIVITY", "COEFFICIENTS", "MOTION"]
     lines = [
-        "| sequence | frames × V | J × K | bpvf (all) | bpvf w/o conn. | " +
+        "| sequence | frames × V | tool: J × K, rank | bpvf (all) | bpvf w/o conn. | " +
         " | ".join(s.lower() for s in sec) + " | other | KG % | LR | LR_rel % | STED | "
         "encode s | decode s | ms/frame | peak MB |",
         "|---" * (14 + len(sec) - 1) + "|",
@@ -97,7 +115,7 @@ def codec_table(results: list[tuple[str, str, dict | None]]) -> list[str]:
         parts = r["sections"]
         other = sum(v for k, v in parts.items() if k not in sec)
         lines.append(
-            f"| {name} | {r['frames']} × {r['vertices']} | {r['clusters']} × {r['bases']} | "
+            f"| {name} | {r['frames']} × {r['vertices']} | {_setting(r)} | "
             f"{r['bpvf']:.3f} | {r['bpvf_without_connectivity']:.3f} | "
             + " | ".join(f"{parts.get(s, 0.0):.3f}" for s in sec)
             + f" | {other:.3f} | {r['kg']:.3f} | {r['lr']:.4g} | {r['lr_rel']:.3f} | "
@@ -122,6 +140,76 @@ EIGEN_RUNS = [
 #: the authored file codes 935 seam duplicates twice).
 RD_RUNS = ["horse_gallop/horse_gallop.npz", "samba/samba.npz", "jump/jump.npz",
            "chicken_crossing/chicken_crossing.npz", "cesium_man/cesium_man_welded.npz"]
+
+#: The tool ablation (issue 9): each target coded with one tool only, with the encoder's
+#: choice, and with that choice but the key-frames at format 1.0's fixed 11 bits.
+TOOL_TARGETS = (1.0, 0.5)
+TOOL_VARIANTS = [
+    ("vertex PCA", {"tool": "vertex"}),
+    ("spectral PCA", {"tool": "spectral"}),
+    ("auto", {}),
+    ("spectral PCA, 11-bit key-frames", {"tool": "spectral", "keyframe_bits": 11}),
+]
+
+_TOOL_CHILD = r"""
+import json, resource, sys, time, warnings
+from spectramesh.codec.parallel import die_with_parent
+die_with_parent()  # never outlive the benchmark (kill -9 included)
+from spectramesh import codec, io, metrics
+path, params = sys.argv[1], json.loads(sys.argv[2])
+anim = io.read(path)
+t0 = time.perf_counter(); stats = {}
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    data = codec.encode(anim, stats=stats, **params)
+t_enc = time.perf_counter() - t0
+t0 = time.perf_counter()
+dec = codec.decode(data)
+t_dec = time.perf_counter() - t0
+info = codec.stream_info(data)
+print("RESULT " + json.dumps({
+    "bytes": len(data), "bpvf": info["bpvf"], "kg": metrics.kg_error(anim.vertices, dec.vertices),
+    "plan": stats["plan"], "target_met": stats.get("target_met", True),
+    "sections": {k: v["bpvf"] for k, v in info["sections"].items()},
+    "encode_s": t_enc, "decode_s": t_dec, "frames": anim.n_frames,
+    "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}))
+"""
+
+
+def run_tool(path: Path, params: dict) -> dict:
+    proc = subprocess.run([sys.executable, "-c", _TOOL_CHILD, str(path), json.dumps(params)],
+                          capture_output=True, text=True, timeout=3600, env=child_env())
+    for line in proc.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "failed"}
+
+
+def tools_table(rows: list[dict]) -> list[str]:
+    """bpvf (and KG reached) of each variant per sequence and target, and what the
+    encoder's choice saves against each single tool."""
+    names = [n for n, _ in TOOL_VARIANTS]
+    out = ["| sequence | KG target % | " + " | ".join(names) + " | chosen |",
+           "|---|---|" + "---|" * (len(names) + 1)]
+    for seq in dict.fromkeys(r["sequence"] for r in rows):
+        for t in TOOL_TARGETS:
+            cells, chosen = [], ""
+            for n in names:
+                r = next((x for x in rows if x["sequence"] == seq and x["target"] == t
+                          and x["variant"] == n), None)
+                if r is None or "error" in r:
+                    cells.append("—" if r is None else "failed")
+                    continue
+                miss = "" if r.get("target_met", True) else " (missed)"
+                cells.append(f"{r['bpvf']:.3f} ({r['kg']:.3f}){miss}")
+                if n == "auto":
+                    pl = r["plan"]
+                    chosen = pl["tool"] + (f", {pl['clusters']} × {pl.get('bases')}"
+                                           if pl["tool"] != "vertex_pca" else "") + \
+                        f", rank {pl.get('rank')}"
+            out.append(f"| {seq} | {t:g} | " + " | ".join(cells) + f" | {chosen} |")
+    return out
+
 
 RESULTS = ROOT / "docs" / "bench"
 
@@ -170,7 +258,8 @@ def speed_targets(eigen: list[dict], codec: list) -> list[str]:
     ref = {(r["sequence"], r["k"]): r for r in eigen}
     out = []
     s600 = ref.get(("samba", 600))
-    samba = next((r for n, _, r in codec if n == "samba" and r), None)
+    samba = next((r for n, _, r in codec if n == "samba" and r
+                  and r.get("tool", "predictive") == "predictive"), None)
     if s600:
         out.append(f"- K = 600 basis of samba frame 0: {s600['fast_s']:.2f} s against "
                    f"{s600['reference_s']:.2f} s for the reference: **{s600['ratio']:.1f}×** "
@@ -201,12 +290,15 @@ def _load(name: str, default):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--sections", nargs="*", default=["eigen", "codec", "rd"],
-                    choices=["eigen", "codec", "rd", "none"],
+    ap.add_argument("--sections", nargs="*", default=["eigen", "codec", "tools", "rd"],
+                    choices=["eigen", "codec", "tools", "rd", "none"],
                     help="sections to run now; the page is rendered from the stored "
                          "results of every section (docs/bench/)")
     ap.add_argument("--only", nargs="*", help="sequence names to run (codec section)")
     ap.add_argument("--quick", action="store_true", help="rd: a few points per codec")
+    ap.add_argument("--rd-codecs", nargs="*",
+                    help="rd: re-measure only these codecs, keeping the stored rows of the "
+                         "others (e.g. spectramesh_auto after a change of the encoder)")
     ap.add_argument("-o", "--output", type=Path, default=OUT)
     args = ap.parse_args(argv)
     from spectramesh import __version__
@@ -229,7 +321,7 @@ def main(argv=None) -> int:
                               "machine": machine(), "version": __version__, "rows": rows})
     if "codec" in run:
         results = []
-        for name, rel, J, K, note in CODEC_RUNS:
+        for name, rel, params, note in CODEC_RUNS:
             if args.only and name not in args.only:
                 continue
             path = DATA / rel
@@ -238,24 +330,42 @@ def main(argv=None) -> int:
                 results.append((name, note, None))
                 continue
             t0 = time.perf_counter()
-            r = run_codec(path, J, K)
+            r = run_codec(path, params)
             print(f"{name}: {r['bpvf']:.3f} bpvf, KG {r['kg']:.3f} % "
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
             results.append((name, note, r))
         _store("codec.json", {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                               "machine": machine(), "version": __version__,
                               "rows": results})
+    if "tools" in run:
+        rows = []
+        for rel in RD_RUNS:
+            path = DATA / rel
+            if not path.exists():
+                continue
+            seq = Path(rel).stem
+            for t in TOOL_TARGETS:
+                for name, params in TOOL_VARIANTS:
+                    r = run_tool(path, {"target_kg": t, **params})
+                    r.update(sequence=seq, target=t, variant=name)
+                    print(f"tools {seq} {t} {name}: {r.get('bpvf', float('nan')):.3f} bpvf",
+                          file=sys.stderr)
+                    rows.append(r)
+        _store("tools.json", {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                              "machine": machine(), "version": __version__, "rows": rows})
     if "rd" in run:
         from spectramesh.bench.rd import run_rd
 
         inputs = [DATA / s for s in RD_RUNS if (DATA / s).exists()]
         if inputs:
-            run_rd(inputs, RESULTS / "rd", quick=args.quick)
+            run_rd(inputs, RESULTS / "rd", quick=args.quick, codecs=args.rd_codecs or None,
+                   update=bool(args.rd_codecs))
         else:
             print("rd: skipped (no sequence present)", file=sys.stderr)
 
     eigen = _load("eigen.json", {"rows": []})
     codec = _load("codec.json", {"rows": []})
+    tools = _load("tools.json", {"rows": []})
     text = [
         "# Benchmarks",
         "",
@@ -298,6 +408,20 @@ def main(argv=None) -> int:
             "Speed targets (issue 4), from these runs:",
             "",
             *speed_targets(eigen["rows"], [tuple(r) for r in codec["rows"]]),
+            "",
+        ]
+    if tools["rows"]:
+        text += [
+            "## Coding tools: what each saves",
+            "",
+            f"Run {tools['when']}, spectramesh {tools['version']}, on {tools['machine']}.",
+            "",
+            "Each cell: bpvf of the whole file (KG % reached) for a KG target, with rate "
+            "control restricted to one tool (`tool=`), free to choose (`auto`), or choosing "
+            "the spectral tool's settings but with format 1.0's fixed 11-bit key-frames "
+            "instead of the precision it picks. The last column is what `auto` chose.",
+            "",
+            *tools_table(tools["rows"]),
             "",
         ]
     if (RESULTS / "rd" / "rd.csv").exists():
