@@ -246,16 +246,19 @@ def test_run_cancel_stops_the_command(tmp_path):
 
 
 def test_cancelled_encode_leaves_nothing(tmp_path, command):
-    """Cancelling spectramesh mid-encode (Ctrl-C) removes its temporary output file."""
+    """Cancelling spectramesh mid-encode (Ctrl-C) leaves nothing in the folder (its
+    output is created only once the stream is ready)."""
     V, F = synthetic.bumpy_sphere(4)
     io.write(tmp_path / "big.npz", synthetic.bend_animation(V, F, frames=30))
     out = tmp_path / "big.smsh"
-    run = runner.Run(command, ["encode", str(tmp_path / "big.npz"), "-o", str(out)])
+    run = runner.Run(command, ["--progress", "encode", str(tmp_path / "big.npz"), "-o",
+                               str(out)])
     deadline = time.monotonic() + 60
-    while not any(p.name.startswith(".big.") for p in tmp_path.iterdir()):
-        assert run.poll() and time.monotonic() < deadline, "no temporary output appeared"
+    while run.status is None or run.status.step == "read":  # into the encode
+        assert run.poll() and time.monotonic() < deadline, "the encode never started"
         time.sleep(0.01)
     run.cancel()
+    assert not run.poll()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.npz"]
 
 

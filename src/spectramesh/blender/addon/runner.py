@@ -311,9 +311,10 @@ class Run:
     def cancel(self, grace: float = 5.0) -> None:
         """Stop the command if it still runs.
 
-        It gets Ctrl-C (SIGINT) first: spectramesh then stops its workers and removes the
-        temporary file of its output, so nothing is left behind. Only if it has not ended
-        within ``grace`` seconds (or on Windows) is it terminated, then killed.
+        It gets Ctrl-C (SIGINT) first: spectramesh then stops its workers, and it creates
+        its output only once the stream is ready, so nothing is left behind. Only if it
+        has not ended within ``grace`` seconds (or on Windows) is it terminated, then
+        killed (its workers end with it).
         """
         if self._proc.poll() is None and os.name == "posix":
             self._proc.send_signal(signal.SIGINT)
