@@ -21,9 +21,9 @@ Running it::
 prints the cases executed, the time, the outcome counts and the failures; each failure
 is saved, with its traceback, as a reproducer under ``--crashes`` (default
 ``tests/fuzz/crashes``). Cases run in a worker process with ``RLIMIT_AS`` set (the
-memory bound, ``--memory-mb``) and an interval timer (the time bound, ``--case-seconds``);
-the driver also kills a worker that does not answer within twice that time. Exit status:
-0 when no case failed, 1 otherwise.
+memory bound, ``--memory-mb``) and a CPU-time interval timer (the time bound,
+``--case-seconds``); the driver also kills a worker that does not answer within six times
+that plus 30 s. Exit status: 0 when no case failed, 1 otherwise.
 
 Feedback: a case whose outcome has not been seen before (the exception class, the section
 and the message with its numbers removed; or a successful decode) joins the pool of
@@ -349,7 +349,7 @@ def mutate(data: bytes, rng: np.random.Generator, donors: dict[int, list[bytes]]
 
 
 class CaseTimeout(BaseException):
-    """Raised by the interval timer when a case runs past its time bound."""
+    """Raised by the (CPU-time) interval timer when a case runs past its time bound."""
 
 
 @dataclass
@@ -464,7 +464,7 @@ def _selftest(what: str, t0: float) -> CaseResult:
             while True:
                 pass
         elif what == "stuck":  # deaf to the timer: the driver's watchdog kills it
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM, signal.SIGPROF})
             time.sleep(3600)
         elif what == "alloc":  # above the address-space limit
             np.empty(1 << 34, dtype=np.uint8)  # address space only: never touched
@@ -579,7 +579,8 @@ def _serve(case_seconds: float) -> int:
     def on_alarm(signum, frame):
         raise CaseTimeout()
 
-    signal.signal(signal.SIGALRM, on_alarm)
+    # CPU time, not wall time: on a shared, loaded machine a case's bound means the same.
+    signal.signal(signal.SIGPROF, on_alarm)
     inp, out = sys.stdin.buffer, sys.stdout
     out.write(_READY + "\n")  # imports done: the driver's bounds start with the cases
     out.flush()
@@ -589,11 +590,11 @@ def _serve(case_seconds: float) -> int:
             return 0
         kind, n = struct.unpack("<BI", head)
         data = inp.read(n)
-        signal.setitimer(signal.ITIMER_REAL, case_seconds)
+        signal.setitimer(signal.ITIMER_PROF, case_seconds)
         try:
             res = check_case(data, TARGETS[kind])
         finally:
-            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.setitimer(signal.ITIMER_PROF, 0)
         out.write(json.dumps(res.__dict__) + "\n")
         out.flush()
 
@@ -604,7 +605,7 @@ class _Runner:
     def __init__(self, case_seconds: float, memory_mb: int, hard_seconds: float | None = None):
         self.case_seconds, self.memory_mb = case_seconds, memory_mb
         #: the watchdog: a worker silent for this long is killed (the timer is the soft bound)
-        self.hard_seconds = 2 * case_seconds + 5 if hard_seconds is None else hard_seconds
+        self.hard_seconds = 6 * case_seconds + 30 if hard_seconds is None else hard_seconds
         self.proc: subprocess.Popen | None = None
 
     def _start(self) -> None:
@@ -759,8 +760,9 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
     seed : int
         Seed of the mutation generator (a run is reproducible given its seeds).
     case_seconds, memory_mb :
-        Time bound of one case (soft: interval timer; hard: twice that plus 5 s, then
-        the worker is killed) and the worker's address-space limit.
+        Time bound of one case (soft: a CPU-time interval timer; hard: six times that
+        plus 30 s of wall time, then the worker is killed) and the worker's
+        address-space limit.
     crashes : path, optional
         Folder for reproducers: ``crash-<sha1>.<suffix>`` and ``.txt`` (the traceback).
     save_new : path, optional
