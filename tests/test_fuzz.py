@@ -204,3 +204,17 @@ def test_reader_seeds_read_and_refusals_say_nothing_unsafe(tmp_path):
                 assert outcome != "ok" or target == "obj", (target, cut, sig)
     finally:
         ws.close()
+
+
+def test_guarded_decoding_steps_overflow_silently():
+    """Found by the campaign: a key-frame of coordinates near 1e300 made the transfer's
+    E E^T overflow with a RuntimeWarning before the stream was refused. Guarded steps
+    compute quietly; the inf/NaN they produce are refused by every step's checks."""
+    import warnings
+
+    from spectramesh.codec.decoder import _guard
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = _guard(lambda: np.float64(1e300) * np.array([1e300]))
+    assert np.isinf(out).all()

@@ -307,9 +307,15 @@ def _guarded_cluster(*args):
 
 
 def _guard(fn, *args, where=("stream", None)):
-    """Run a decoding step; anything but a FormatError becomes CorruptStreamError."""
+    """Run a decoding step; anything but a FormatError becomes CorruptStreamError.
+
+    Floating-point overflow is silent here (a key-frame of coordinates near 1e300 makes
+    the transfer's ``E E^T`` overflow): damaged values show as inf/NaN, which every step
+    refuses, and a user of a damaged stream sees one error, not RuntimeWarnings first.
+    """
     try:
-        return fn(*args)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return fn(*args)
     except FormatError:
         raise
     except (SpectrameshError, ValueError, IndexError, OverflowError, ArithmeticError,
