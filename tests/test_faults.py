@@ -567,3 +567,14 @@ def test_decode_of_a_stream_to_a_folder_that_vanished(tmp_path, small_input, cap
     stream.write_bytes(spectramesh.encode(io.read(small_input), bases=20, workers=1))
     rc = main(["--quiet", "decode", str(stream), "-o", str(tmp_path / "gone" / "x.npz")])
     assert rc == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_complex_or_text_arrays_are_not_numbers(tmp_path):
+    """Found by the campaign: an .npz of complex vertices was read with its imaginary
+    part dropped (a ComplexWarning); text arrays were parsed as numbers."""
+    V, F = synthetic.icosphere(1)
+    for bad in (V.astype(complex)[None] * (1 + 1j), V.astype(str)[None]):
+        path = tmp_path / f"bad_{bad.dtype.kind}.npz"
+        np.savez(path, vertices=bad, faces=F)
+        with pytest.raises(UnreadableFileError.__mro__[1], match="real numbers"):
+            io.read(path)

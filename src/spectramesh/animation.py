@@ -52,6 +52,8 @@ class Animation:
         self.vertices, self.faces = validate(self.vertices, self.faces)
         if self.times is not None:
             try:
+                if getattr(getattr(self.times, "dtype", None), "kind", "f") not in "fiu":
+                    raise TypeError(f"dtype {self.times.dtype}")
                 t = np.asarray(self.times, dtype=np.float64).reshape(-1)
             except (TypeError, ValueError) as exc:
                 raise InputError(f"frame times are not numbers ({exc})") from None
@@ -112,6 +114,10 @@ def validate(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
     ------
     EmptyAnimationError, InconsistentFramesError, FaceIndexError, NonFiniteError
     """
+    kind = getattr(getattr(vertices, "dtype", None), "kind", "f")
+    if kind not in "fiu":  # complex (its imaginary part would be dropped), text, objects
+        raise InconsistentFramesError(f"vertices must be real numbers, got dtype "
+                                      f"{vertices.dtype}")
     try:
         X = np.asarray(vertices, dtype=np.float64)
     except (TypeError, ValueError) as exc:
