@@ -25,7 +25,7 @@ import spectramesh
 from spectramesh import io, synthetic
 from spectramesh.animation import Animation
 from spectramesh.cli import main
-from spectramesh.errors import EnvironmentFault, UnreadableFileError
+from spectramesh.errors import EnvironmentFault, InputError, UnreadableFileError
 from spectramesh.io import _atomic
 
 LINUX_PROC = Path("/proc/self/stat").exists()
@@ -576,5 +576,5 @@ def test_complex_or_text_arrays_are_not_numbers(tmp_path):
     for bad in (V.astype(complex)[None] * (1 + 1j), V.astype(str)[None]):
         path = tmp_path / f"bad_{bad.dtype.kind}.npz"
         np.savez(path, vertices=bad, faces=F)
-        with pytest.raises(UnreadableFileError.__mro__[1], match="real numbers"):
+        with pytest.raises(InputError, match="real numbers"):
             io.read(path)
