@@ -119,7 +119,8 @@ def validate(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
         raise InconsistentFramesError(f"vertices must be real numbers, got dtype "
                                       f"{vertices.dtype}")
     try:
-        X = np.asarray(vertices, dtype=np.float64)
+        with np.errstate(invalid="ignore"):  # a signalling NaN: refused as non-finite below
+            X = np.asarray(vertices, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         msg = f"vertices do not form a (frames, V, 3) array: {exc}"
         raise InconsistentFramesError(msg) from None

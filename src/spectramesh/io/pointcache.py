@@ -122,8 +122,9 @@ def read_mdd(path: str | os.PathLike, *, mesh=None, faces=None, fps: float | Non
             f"{path}: not an MDD file (header says {n_frames} frames of {n_points} points)")
     offset = _MDD_HEADER.itemsize + 4 * n_frames
     X = _positions(path, offset, n_frames, n_points, ">f4", "MDD", extra=4 * n_frames)
-    times = np.fromfile(path, dtype=">f4", count=n_frames,
-                        offset=_MDD_HEADER.itemsize).astype(np.float64)
+    with np.errstate(invalid="ignore"):  # a signalling NaN: handled as bad times below
+        times = np.fromfile(path, dtype=">f4", count=n_frames,
+                            offset=_MDD_HEADER.itemsize).astype(np.float64)
     extras = {}
     if n_frames > 1 and not (np.all(np.isfinite(times)) and np.all(np.diff(times) > 0)):
         extras["mdd_times"] = times
