@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from spectramesh.codec.parallel import child_env
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("SPECTRAMESH_DATA", ROOT.parent / "shared" / "data"))
 OUT = ROOT / "docs" / "benchmarks.md"
@@ -43,6 +45,8 @@ CODEC_RUNS = [
 
 _CHILD = r"""
 import json, resource, sys, time
+from spectramesh.codec.parallel import die_with_parent
+die_with_parent()  # never outlive the benchmark (kill -9 included)
 import numpy as np
 from spectramesh import codec, io, metrics
 from spectramesh.cli import evaluate
@@ -78,11 +82,11 @@ def machine() -> str:
             f"Python {v.get('python')}, numpy {v.get('numpy')}, scipy {v.get('scipy')}")
 
 
-def run_child(code: str, *args, what: str = "benchmark") -> dict:
+def run_child(code: str, *args, what: str = "benchmark", timeout: float = 3600) -> dict:
     """Run ``code`` in a fresh interpreter (its own peak memory) and return the JSON of
     its ``RESULT`` line; raise with the end of its stderr when there is none."""
     proc = subprocess.run([sys.executable, "-c", code, *map(str, args)],
-                          capture_output=True, text=True, timeout=3600)
+                          capture_output=True, text=True, timeout=timeout, env=child_env())
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
             return json.loads(line[7:])
@@ -155,6 +159,8 @@ TOOL_VARIANTS = [
 
 _TOOL_CHILD = r"""
 import json, resource, sys, time, warnings
+from spectramesh.codec.parallel import die_with_parent
+die_with_parent()  # never outlive the benchmark (kill -9 included)
 from spectramesh import codec, io, metrics
 path, params = sys.argv[1], json.loads(sys.argv[2])
 anim = io.read(path)
@@ -213,6 +219,8 @@ RESULTS = ROOT / "docs" / "bench"
 
 _EIGEN_CHILD = r"""
 import json, sys
+from spectramesh.codec.parallel import die_with_parent
+die_with_parent()
 import numpy as np
 from spectramesh.spectral.bench import compare
 d = np.load(sys.argv[1])
@@ -285,6 +293,8 @@ BIG_RUNS = [
 
 _BIG_MAKE = r"""
 import sys, time
+from spectramesh.codec.parallel import die_with_parent
+die_with_parent()  # never outlive the benchmark
 import numpy as np
 from spectramesh import io
 from spectramesh.datasets import refine
@@ -298,6 +308,8 @@ print("RESULT " + __import__("json").dumps({"refine_s": time.perf_counter() - t0
 
 _BIG_ENCODE = r"""
 import json, resource, sys, time
+from spectramesh.codec.parallel import die_with_parent
+die_with_parent()  # never outlive the benchmark
 from spectramesh import codec, io
 anim = io.read(sys.argv[1])
 params = json.loads(sys.argv[3])
@@ -320,6 +332,8 @@ print("RESULT " + json.dumps({"encode_s": t_enc, "encode_cpu_s": c_enc,
 
 _BIG_DECODE = r"""
 import json, os, resource, sys, time
+from spectramesh.codec.parallel import die_with_parent
+die_with_parent()  # never outlive the benchmark
 from spectramesh import codec, io
 from spectramesh.cli import evaluate
 data = open(sys.argv[1], "rb").read()
@@ -348,6 +362,8 @@ BASIS_RUNS = [("samba", "samba/samba.npz", 6, 600)]
 
 _BASIS_CHILD = r"""
 import json, os, sys, time
+from spectramesh.codec.parallel import die_with_parent
+die_with_parent()  # never outlive the benchmark
 import numpy as np
 from spectramesh import codec, io
 from spectramesh.cli import evaluate
@@ -427,12 +443,7 @@ def basis_table(rows: list[dict]) -> list[str]:
 
 
 def _child(code: str, *args) -> dict:
-    proc = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
-                          text=True, timeout=7200)
-    for line in proc.stdout.splitlines():
-        if line.startswith("RESULT "):
-            return json.loads(line[7:])
-    raise RuntimeError(f"benchmark child failed:\n{proc.stderr[-3000:]}")
+    return run_child(code, *args, timeout=7200)
 
 
 def run_big(only=None) -> list[dict]:

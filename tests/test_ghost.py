@@ -349,3 +349,17 @@ def test_report_of_a_ghost_stream(tmp_path, refined, stream):
     data = report_data(refined, stream)
     assert abs(sum(v.sum() for v in data.bits.values()) - 8 * len(stream)) < 1e-6 * len(stream)
     assert data.figures["kg"] < 2.0
+
+
+def test_ghost_stream_obeys_the_decoder_limits(refined, stream):
+    from spectramesh.codec.decoder import decode_frames
+    from spectramesh.errors import DecodeLimitError
+
+    n = refined.n_vertices
+    with pytest.raises(DecodeLimitError, match="--max-vertices"):
+        spectramesh.decode(stream, max_vertices=n - 1)
+    with pytest.raises(DecodeLimitError, match="--max-vertices"):
+        next(decode_frames(stream, max_vertices=n - 1))
+    with pytest.raises(DecodeLimitError, match="memory"):
+        spectramesh.decode(stream, max_memory="1M")
+    assert spectramesh.decode(stream, max_vertices=n).n_vertices == n

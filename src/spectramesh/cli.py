@@ -1,9 +1,11 @@
 """The ``spectramesh`` command line.
 
 Every failure is one line on stderr and a distinct exit code (see
-:mod:`spectramesh.errors`): 2 usage, 3 bad input, 4 corrupt stream, 1 internal.
-``--debug`` shows the traceback. What the commands share (global options, the loop over
-several inputs, JSON records, progress, output names) is in :mod:`spectramesh.cli_base`;
+:mod:`spectramesh.errors`): 2 usage, 3 bad input, 4 corrupt stream, 5 environment (out of
+space, permission denied, ...), 6 stream beyond a decoder limit, 1 internal; SIGTERM is
+unwound like Ctrl-C (exit 143). ``--debug`` shows the traceback. What the commands share
+(global options, the loop over several inputs, JSON records, progress, output names) is in
+:mod:`spectramesh.cli_base`;
 ``encode`` and ``decode`` in :mod:`spectramesh.cli_codec`.
 """
 
@@ -11,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -321,10 +325,21 @@ def _add_codec_commands(sub) -> None:
     _add_report_command(sub)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM (a job scheduler, ``kill``): unwound like Ctrl-C, so partial output goes."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code."""
     argv = sys.argv[1:] if argv is None else argv
     debug = "--debug" in argv  # before parsing, so that a usage error can show it too
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -333,6 +348,9 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help(sys.stderr)
             return UsageError.exit_code
         return int(args.func(args) or 0)
+    except _Terminated:
+        print("spectramesh: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print("spectramesh: interrupted", file=sys.stderr)
         return 130
@@ -344,6 +362,9 @@ def main(argv: list[str] | None = None) -> int:
         code, line = error_line(exc)
         print(line, file=sys.stderr)
         return code
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

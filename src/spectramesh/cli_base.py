@@ -29,7 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, OutputExistsError, SpectrameshError, UsageError
+from .errors import (
+    EnvironmentFault,
+    InputError,
+    OutputExistsError,
+    SpectrameshError,
+    UsageError,
+)
 
 #: ``-`` names stdin (as an input) or stdout (as ``-o``).
 STDIO = "-"
@@ -147,6 +153,10 @@ def error_line(exc: BaseException, where: str | None = None) -> tuple[int, str]:
     """Return the exit code of ``exc`` and the one line that reports it, its message
     preceded by ``where`` (the input) when given."""
     at = f"{where}: " if where else ""
+    if isinstance(exc, OSError) and not isinstance(exc, SpectrameshError) \
+            and exc.errno is not None:
+        # The system refused something no reader or writer wrapped: not a bug.
+        exc = EnvironmentFault(exc.filename or "(file unknown)", exc, "access")
     if isinstance(exc, SpectrameshError):
         return exc.exit_code, f"spectramesh: error: {at}{exc}"
     return 1, (f"spectramesh: internal error: {at}{type(exc).__name__}: {exc} "
@@ -382,11 +392,19 @@ def output_plan(inputs: Sequence[str], output: str | None,
     return jobs
 
 
-def refuse_existing(path: str, force: bool) -> None:
-    """Raise :class:`OutputExistsError` now, before minutes of work, when ``path`` exists
-    and ``--force`` was not given (the atomic write checks again at the end)."""
-    if path != STDIO and not force and Path(path).exists():
+def refuse_existing(path: str, force: bool, *, directory: bool = False) -> None:
+    """Refuse now, before minutes of work, an output that could not be written: it
+    exists and ``--force`` was not given (:class:`OutputExistsError`), its folder is
+    missing (:class:`UsageError`), not writable or read-only
+    (:class:`~spectramesh.errors.EnvironmentFault`). Creates nothing; the atomic write
+    checks again at the end."""
+    if path == STDIO:
+        return
+    if not force and Path(path).exists():
         raise OutputExistsError(f"{path} exists; use --force (-f) to overwrite it")
+    from .io._atomic import check_output
+
+    check_output(path, force=force, directory=directory)
 
 
 def check_pipe_format(fmt: str, what: str) -> str:
@@ -411,12 +429,16 @@ def read_input_bytes(path: str) -> bytes:
             raise UsageError("stdin is a terminal: pipe the input in (... | spectramesh ... -)"
                              " or name a file")
         return stdin.buffer.read()
+    if not Path(path).exists():
+        raise UnreadableFileError(f"{path}: no such file")
     try:
         return Path(path).read_bytes()
     except IsADirectoryError:
         raise UnreadableFileError(f"{path}: is a folder") from None
-    except OSError as exc:
-        raise UnreadableFileError(f"{path}: {exc.strerror or exc}") from None
+    except OSError as exc:  # permission denied, an I/O error, a file that vanished
+        from .errors import fault_from_oserror
+
+        raise fault_from_oserror(path, exc, "read") from None
 
 
 def check_stdout() -> None:
@@ -541,7 +563,8 @@ def run_each(args, command: str, jobs: Sequence[Job],
     -------
     int
         0 when every input succeeded, else the highest exit code among the failed ones
-        (2 usage, 3 bad input, 4 corrupt stream, 1 internal error).
+        (2 usage, 3 bad input, 4 corrupt stream, 5 environment, 6 decoder limit, 1
+        internal error).
     """
     codes = []
     as_json = bool(getattr(args, "json", False))

@@ -137,6 +137,13 @@ def register(sub) -> None:
                    + ", ".join(DECODE_FORMATS) + " (default npz)")
     s.add_argument("--frames", metavar="A:B",
                    help="decode only frames A..B-1 (Python slice syntax, e.g. 10:20, :5, -3:)")
+    s.add_argument("--max-vertices", type=int, metavar="N",
+                   help="refuse streams of more vertices (default 4194304)")
+    s.add_argument("--max-memory", metavar="SIZE",
+                   help="refuse streams whose decode would need more memory, e.g. 8G, "
+                   "512M (default 4G; also bounds vertices x bases and frames x vertices)")
+    s.add_argument("--no-limits", action="store_true",
+                   help="no decoder limits at all (trusted streams only)")
     s.add_argument("--original", metavar="FILE",
                    help="the animation that was encoded: report KG, LR, STED against it")
     add_read_options(s, "reading --original")
@@ -279,7 +286,7 @@ def _cmd_encode(args) -> int:
 def _encode_one(args, job: Job, progress: Progress, params: dict, quality: bool) -> Result:
     from . import codec
     from .cli_distributed import resumed
-    from .io._atomic import atomic_path
+    from .io._atomic import write_bytes
 
     out = job.output
     times: dict = {}
@@ -306,16 +313,14 @@ def _encode_one(args, job: Job, progress: Progress, params: dict, quality: bool)
                 q = _quality(anim, back, len(data))
         return data
 
-    if out == STDIO:
-        data = work()
-        with progress.step("write"), timed(times, "write_s"):
+    data = work()
+    with progress.step("write"), timed(times, "write_s"):
+        if out == STDIO:
             write_output_bytes(data)
-    else:
-        # The temporary output exists from the start: an interrupted encode leaves none.
-        with atomic_path(out, force=force) as tmp:
-            data = work()
-            with progress.step("write"), timed(times, "write_s"):
-                tmp.write_bytes(data)
+        else:
+            # Created only now that the stream is ready, unnamed until complete: a
+            # killed encode leaves nothing in the output folder.
+            write_bytes(out, data, force=force)
     times["total_s"] = time.perf_counter() - t_start
     counts = {"frames": anim.n_frames, "vertices": anim.n_vertices, "faces": anim.n_faces,
               "input_bytes": input_bytes,
@@ -370,7 +375,8 @@ class _Decoded:
         self.n_frames, self.n_vertices, self.n_faces = n_frames, n_vertices, n_faces
 
 
-def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force: bool):
+def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force: bool,
+                     lim_kw: dict):
     """Decode ``data`` straight into a PC2/MDD file (atomically); return a summary of the
     animation written and the bytes written."""
     import numpy as np
@@ -387,10 +393,10 @@ def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force
     fps = info.get("fps") or PC2_DEFAULT_FPS
     all_times = _stream_times(data)
     t = (all_times if all_times is not None else np.arange(n) / fps)[sel]
-    with atomic_path(out, force=force) as tmp:
+    with atomic_path(out, force=force, unnamed=True) as tmp:  # nothing named if killed
         with open(tmp, "wb") as fh:
             w = CacheWriter(fh, kind, sel.size, int(info["vertices"]), t, fps)
-            for _, X in decode_frames(data, sel):
+            for _, X in decode_frames(data, sel, **lim_kw):
                 w.write(X)
             w.close()
             fh.flush()
@@ -443,6 +449,7 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
     from . import codec
     from .animation import Animation
     from .cli_distributed import resumed
+    from .codec.limits import DecodeLimits
 
     out = job.output
     times: dict = {}
@@ -452,20 +459,26 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
         return skip
     if out == STDIO:
         check_stdout()
-    else:
-        refuse_existing(out, force)  # before the decode, not after
+    else:  # before the decode, not after
+        from . import io
+
+        refuse_existing(out, force,
+                        directory=io.format_of(out, for_writing=True) == "objseq")
     with progress.step("read"), timed(times, "read_s"):
         data = read_input_bytes(job.input)
+    limits = DecodeLimits.unlimited() if args.no_limits else None
+    lim_kw = {"limits": limits, "max_vertices": args.max_vertices,
+              "max_memory": args.max_memory}
     info = codec.stream_info(data)
     q = None
     if original is None and out != STDIO and _cache_format(out) is not None:
         # a point cache is written frame by frame as the frames are decoded
         with progress.step("decode"), timed(times, "decode_s"):
             anim, out_bytes = _decode_to_cache(data, out, _cache_format(out), frames,
-                                               info, force)
+                                               info, force, lim_kw)
     else:
         with progress.step("decode"), timed(times, "decode_s"):
-            anim = codec.decode(data, frames=frames, progress=progress.bar)
+            anim = codec.decode(data, frames=frames, progress=progress.bar, **lim_kw)
         if original is not None:
             with progress.step("quality"), timed(times, "quality_s"):
                 sel = original.vertices if frames is None else original.vertices[frames]

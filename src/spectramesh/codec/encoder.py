@@ -5,6 +5,7 @@ of each cluster (format 1.1) and the plan chosen by rate control
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -14,7 +15,7 @@ from ..animation import Animation
 from ..bitstream import SectionTag, write_container
 from ..cluster import keyframes as choose_keyframes
 from ..cluster import kmedoids
-from ..coding.coefficients import default_bands, default_steps, encode_cluster_coefficients
+from ..coding.coefficients import encode_cluster_coefficients
 from ..coding.connectivity import encode_connectivity, encode_connectivity_any_order
 from ..coding.keyframes import Traversal, coding_order, encode_keyframes
 from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
@@ -22,6 +23,7 @@ from ..errors import InputError
 from ..geometry.rigid import align_frames, encode_motion, rigid_alignment
 from ..spectral import EigenSolverError, SpectralBasis
 from ..transfer import DeformationTransfer
+from .components import band_steps, keyframe_bits, separate_merged_vertices
 from .ghost import encode_ghost, ghost_target
 from .isolated import isolated_vertices, write_isolated
 from .metadata import write_metadata
@@ -81,11 +83,10 @@ def encode_cluster(K, F, Y, k_req: int, mass: str, coef_step: float, tilt: float
     basis = _basis_of(K, F, k_req, mass)
     C = basis.project(Y) if len(Y) else np.zeros((0, basis.k, 3))
     C_key = basis.project(K)
-    bands = default_bands(basis.k)
     used = np.unique(F)
     diag = float(np.linalg.norm(np.ptp(K[used], axis=0))) or 1.0
     scale = coef_step * diag * np.sqrt(max(surface_area(K, F), 1e-300))
-    steps = default_steps(scale, bands, tilt=tilt)
+    bands, steps = band_steps(basis, scale, tilt)  # small components: components.py
     payload, C_hat = encode_cluster_coefficients(C, C_key, steps, bands)
     if want_frames:
         transfer, out = frame_choice(basis, K, F, Y, C_hat, C_key, decoder, return_frames=True)
@@ -176,9 +177,8 @@ def encode_cluster_spectral(K, F, Y, k_req: int, mass: str, step: float, tilt: f
     """
     basis = _basis_of(K, F, k_req, mass)
     C_key = basis.project(K)
-    bands = default_bands(basis.k)
     q = step * spectral_scale(K, F)
-    steps = default_steps(q, bands, tilt=tilt)
+    bands, steps = band_steps(basis, q, tilt)  # small components: components.py
     n = len(Y)
     if n == 0:
         out = (b"", basis.k, bands, steps, frame_choice(basis, K, F, Y, None, C_key, decoder))
@@ -468,7 +468,7 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
         else:
             stats.update(pca_step=plan.step, rank=plan.rank)
         if plan.tool.spectral:
-            stats.update(keyframe_bits=plan.keyframe_bits)
+            stats.update(keyframe_bits=report.get("keyframe_bits", plan.keyframe_bits))
     return data
 
 
@@ -489,9 +489,15 @@ def encode_plan(prep: Prepared, plan: Plan, p: EncodeParams, *, workers: int | N
     clustering = kmedoids(Y, max(1, int(plan.clusters)))  # clamps to the frames, warning
     J = len(clustering.medoids)
     K_hat = None
+    bits = plan.keyframe_bits
     if tool.spectral:
         keys = choose_keyframes(Y, F, clustering, method=p.keyframe)
-        key_bytes, K_hat = encode_keyframes(keys, F, bits=plan.keyframe_bits)
+        # Small components and merged vertices must survive the grid: see components.py.
+        bits, why = keyframe_bits(keys, F, plan.keyframe_bits)
+        if why:
+            warnings.warn(why, UserWarning, stacklevel=2)
+        keys = separate_merged_vertices(keys, F, bits)
+        key_bytes, K_hat = encode_keyframes(keys, F, bits=bits)
     else:
         key_bytes = b""
 
@@ -552,6 +558,8 @@ def encode_plan(prep: Prepared, plan: Plan, p: EncodeParams, *, workers: int | N
                            infos, coef_payloads)
     report = dict(clusters=J, bases=ks if tool.spectral else None,
                   bases_requested=plan.bases, medoids=clustering.medoids.tolist())
+    if tool.spectral:
+        report["keyframe_bits"] = bits  # raised for small components: components.py
     if tool != ClusterTool.PREDICTIVE:
         from ..coding.trajectory import block_header
 

@@ -381,9 +381,13 @@ def _guard(fn, *args, where=("GHOST", None)):
                                  offset=where[1]) from exc
 
 
-def decode_ghost(data, *, frames=None, progress=False, workers: int | None = None) -> Animation:
-    """Decode a ghost stream (see :func:`spectramesh.codec.decode`)."""
+def decode_ghost(data, *, frames=None, progress=False, workers: int | None = None,
+                 limits=None) -> Animation:
+    """Decode a ghost stream (see :func:`spectramesh.codec.decode`; ``limits``: a
+    :class:`~spectramesh.codec.limits.DecodeLimits`, for the full mesh and the inner
+    stream)."""
     from .decoder import _frame_selection, decode
+    from .limits import check_ghost_limits
 
     dec = _guard(GhostDecoder, data)
     p, g = dec.params, dec.ghost
@@ -391,13 +395,18 @@ def decode_ghost(data, *, frames=None, progress=False, workers: int | None = Non
     if sel.size == 0:
         raise UsageError("no frame selected")
     want = np.unique(sel)
+    n_transfers = np.unique(g.labels[want]).size
+    check_ghost_limits(p.n_vertices, want.size, limits,
+                       transfers=n_transfers if workers is None else
+                       max(1, min(int(workers), n_transfers)))
     # the detail key-frames' own ghost frames are the transfers' rest poses
     need = np.unique(np.concatenate([want, g.details]))
     # the full faces decode in another process while this one decodes the ghost
     mv, _ = dec._conn
     pool, job = _background(_faces_task, bytes(mv), p.n_vertices, p.n_faces)
     try:
-        inner = decode(bytes(g.inner), frames=need, progress=progress, workers=workers)
+        inner = decode(bytes(g.inner), frames=need, progress=progress, workers=workers,
+                       limits=limits)
     finally:
         faces = _finish(pool, job)
     dec.faces = faces
@@ -436,19 +445,21 @@ def _guarded_transfer(*args):
     return _guard(_transfer_task, *args)
 
 
-def decode_ghost_frames(data, frames=None, *, max_states: int = 1
+def decode_ghost_frames(data, frames=None, *, max_states: int = 1, limits=None
                         ) -> Iterator[tuple[int, np.ndarray]]:
     """Yield decoded frames of a ghost stream one at a time (see
     :func:`spectramesh.codec.decode_frames`): memory holds ``max_states`` detail
     transfers and the inner decoder's states, not the animation."""
     from .decoder import _frame_selection, decode, decode_frames
+    from .limits import check_ghost_limits
 
     dec = _guard(GhostDecoder, data)
     p, g = dec.params, dec.ghost
     sel = _frame_selection(frames, p.n_frames)
     states: OrderedDict[int, DetailTransfer] = OrderedDict()
     max_states = max(1, int(max_states))
-    for f, Gf in decode_frames(bytes(g.inner), sel, max_states=max_states):
+    check_ghost_limits(p.n_vertices, min(int(sel.size), 1), limits, transfers=max_states)
+    for f, Gf in decode_frames(bytes(g.inner), sel, max_states=max_states, limits=limits):
         d = int(g.labels[f])
         if f == g.details[d]:
             yield f, dec.keys[d].copy()
@@ -458,7 +469,8 @@ def decode_ghost_frames(data, frames=None, *, max_states: int = 1
         else:
             while len(states) >= max_states:
                 states.popitem(last=False)
-            rest = decode(bytes(g.inner), frames=[int(g.details[d])], workers=1).vertices[0]
+            rest = decode(bytes(g.inner), frames=[int(g.details[d])], workers=1,
+                          limits=limits).vertices[0]
             states[d] = _guard(dec.state, d, rest)
         X = _guard(states[d].transfer, Gf)
         if not np.isfinite(X).all():
@@ -811,12 +823,15 @@ def _background(fn, *args):
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from .parallel import default_workers
+    from .parallel import _sigint_held, _worker_init, default_workers
 
     if default_workers(2) < 2 or "fork" not in mp.get_all_start_methods() or os.name != "posix":
         return None, (fn, args)
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"))
-    return pool, pool.submit(fn, *args)
+    # like run_tasks' workers: it ends with this process, and Ctrl-C is this one's
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    with _sigint_held():
+        return pool, pool.submit(fn, *args)
 
 
 def _finish(pool, job):

@@ -35,11 +35,12 @@ import numpy as np
 
 from ..cluster import keyframes as choose_keyframes
 from ..cluster import kmedoids
-from ..coding.coefficients import default_bands, default_steps, encode_cluster_coefficients
+from ..coding.coefficients import encode_cluster_coefficients
 from ..coding.keyframes import encode_keyframes
 from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
 from ..errors import InputError
 from ..transfer import DeformationTransfer
+from . import components
 from .encoder import (
     Plan,
     Prepared,
@@ -221,6 +222,9 @@ class SpectralCandidate(_Candidate):
         self.bases = int(bases)
         self.name = f"spectral J={J} K={bases} bits={self.bits} {layout.name.lower()}"
         keys = choose_keyframes(Y, F, self.clustering, method=p.keyframe)
+        # Small components and merged vertices must survive the grid: see components.py.
+        self.bits = components.keyframe_bits(keys, F, self.bits)[0]
+        keys = components.separate_merged_vertices(keys, F, self.bits)
         self.key_bytes, K_hat = encode_keyframes(keys, F, bits=self.bits)
         self.states = []
         flags = DecoderFlags(p.decoder)
@@ -235,7 +239,7 @@ class SpectralCandidate(_Candidate):
             basis = bases_[j]
             C_key = basis.project(K)
             st = {"frames": frames, "key": key, "coded": coded, "K": K, "basis": basis,
-                  "C_key": C_key, "bands": default_bands(basis.k),
+                  "C_key": C_key, "bands": components.band_steps(basis, 1.0, p.step_tilt)[0],
                   "scale": spectral_scale(K, F), "key_err2": 0.0, "key_lr": 0.0}
             if key >= 0:  # the key frame decodes to the decoded key-frame
                 st["key_err2"] = float(((Y[key] - K) ** 2).sum())
@@ -281,7 +285,7 @@ class SpectralCandidate(_Candidate):
 
     def _info(self, st, step: float, transfer) -> ClusterInfo:
         basis = st["basis"]
-        steps = default_steps(step * st["scale"], st["bands"], tilt=self.p.step_tilt)
+        steps = components.band_steps(basis, step * st["scale"], self.p.step_tilt)[1]
         flags = DecoderFlags(self.p.decoder)
         if not (flags & DecoderFlags.FRAME_CHOICE and flags & DecoderFlags.DEFORMATION_TRANSFER):
             transfer = None
@@ -312,7 +316,7 @@ class SpectralCandidate(_Candidate):
                 ranks_out.append(0)
                 continue
             q = step * st["scale"]
-            steps = default_steps(q, st["bands"], tilt=self.p.step_tilt)
+            steps = components.band_steps(basis, q, self.p.step_tilt)[1]
             n = st["coded"].size
             sub = np.arange(n) if full or n <= SUBSET_FRAMES else np.unique(
                 np.linspace(0, n - 1, SUBSET_FRAMES).round().astype(np.int64))

@@ -5,17 +5,79 @@ Round trip is exact (float64 is stored as given; float32 inputs are widened loss
 
 from __future__ import annotations
 
+import lzma
+import struct
+import tokenize
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 from ..animation import Animation
-from ..errors import UnreadableFileError
+from ..errors import ENVIRONMENT_ERRNOS, UnreadableFileError
+
+#: What damaged archives raise in zipfile, zlib, bz2, lzma and numpy's .npy parser.
+_DAMAGE = (ValueError, zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error,
+           NotImplementedError, RuntimeError, KeyError, struct.error, OverflowError,
+           lzma.LZMAError, SyntaxError, tokenize.TokenError, TypeError, IndexError,
+           MemoryError)
+
+#: How a zip archive (and so an .npz) starts: a local file header, or an empty archive.
+_ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")
+
+
+def _refusal(path: Path, exc: Exception, key: str | None = None) -> UnreadableFileError:
+    """Our message for numpy's refusal; never numpy's advice to load pickles."""
+    text = str(exc)
+    where = f"array {key!r}" if key is not None else "it"
+    if "pickle" in text.lower() or "object" in text.lower():
+        return UnreadableFileError(
+            f"{path}: {where} holds Python objects (pickled data); spectramesh reads only "
+            "numeric arrays and never unpickles a file")
+    if isinstance(exc, OSError):  # a seek to a damaged offset, a bz2 data error
+        text = f"damaged zip structure: {exc.strerror or text}"
+    return UnreadableFileError(f"{path}: not a readable .npz file ({text})")
+
+
+#: The most a member may expand: deflate's own limit is about 1032 to 1.
+MAX_RATIO = 1100
+
+
+def _check_members(zf: zipfile.ZipFile, path: Path) -> None:
+    """Refuse, before numpy allocates or unpickles anything, a member that holds Python
+    objects or declares more data than the archive can hold."""
+    from numpy.lib import format as npy
+
+    for info in zf.infolist():
+        key = info.filename.removesuffix(".npy")
+        if info.file_size > MAX_RATIO * max(info.compress_size, 1) + 4096:
+            raise UnreadableFileError(
+                f"{path}: array {key!r} would expand from {info.compress_size} to "
+                f"{info.file_size} bytes, more than {MAX_RATIO} times (a zip bomb?)")
+        with zf.open(info) as fh:
+            if fh.read(6) != b"\x93NUMPY":
+                continue  # not an array: numpy gives it as bytes
+            version = (fh.read(1)[0], fh.read(1)[0])
+            read = npy.read_array_header_1_0 if version == (1, 0) else \
+                npy.read_array_header_2_0
+            shape, _, dtype = read(fh)
+        if dtype.hasobject:
+            raise _refusal(path, ValueError("object"), key)
+        nbytes = dtype.itemsize
+        for n in shape:
+            nbytes *= int(n)
+        if nbytes > info.file_size:
+            raise UnreadableFileError(
+                f"{path}: array {key!r} declares shape {tuple(shape)} of {dtype} "
+                f"({nbytes} bytes), but its member holds {info.file_size} bytes")
 
 
 def read_npz(path: str | Path, **_options) -> Animation:
     """Read an animation from an ``.npz`` file.
+
+    Only numeric arrays are read: an array of Python objects (pickled data, which could
+    run code when loaded) is refused, whatever the file's origin.
 
     Parameters
     ----------
@@ -29,25 +91,61 @@ def read_npz(path: str | Path, **_options) -> Animation:
     """
     path = Path(path)
     try:
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as d:
-            files = set(d.files)
-            missing = {"vertices", "faces"} - files
-            if missing:
-                raise UnreadableFileError(
-                    f"{path}: an animation .npz needs arrays 'vertices' and 'faces'; "
-                    f"missing {sorted(missing)}"
-                )
-            arrays = {k: d[k] for k in d.files}
+        with open(path, "rb") as fh:
+            if fh.read(4) not in _ZIP_MAGIC:
+                raise UnreadableFileError(f"{path}: not a readable .npz file (not a zip archive)")
+            fh.seek(0)
+            with zipfile.ZipFile(fh) as zf:
+                _check_members(zf, path)
+            fh.seek(0)
+            with np.load(fh, allow_pickle=False) as d:
+                files = set(d.files)
+                missing = {"vertices", "faces"} - files
+                if missing:
+                    raise UnreadableFileError(
+                        f"{path}: an animation .npz needs arrays 'vertices' and 'faces'; "
+                        f"missing {sorted(missing)}"
+                    )
+                arrays = {}
+                for k in d.files:
+                    try:
+                        arrays[k] = d[k]
+                    except _DAMAGE as exc:
+                        raise _refusal(path, exc, k) from None
+                    except OSError as exc:
+                        if exc.errno in ENVIRONMENT_ERRNOS:
+                            raise
+                        raise _refusal(path, exc, k) from None
     except UnreadableFileError:
         raise
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise UnreadableFileError(f"{path}: not a readable .npz file ({exc})") from None
-    fps = float(arrays.pop("fps")) if "fps" in arrays else None
-    name = str(arrays.pop("name")) if "name" in arrays else path.stem
+    except _DAMAGE as exc:
+        raise _refusal(path, exc) from None
+    except OSError as exc:
+        if exc.errno in ENVIRONMENT_ERRNOS:
+            raise  # the system's refusal: spectramesh.io.read makes it an EnvironmentFault
+        # A seek to a damaged offset (EINVAL), a bz2 data error: the content's fault.
+        raise _refusal(path, exc) from None
+    for k, v in arrays.items():
+        if not isinstance(v, np.ndarray):  # a member that is no .npy file
+            raise UnreadableFileError(f"{path}: member {k!r} is not a NumPy array")
+    fps = _scalar(arrays.pop("fps"), "fps", "fc", path) if "fps" in arrays else None
+    name = str(_scalar(arrays.pop("name"), "name", "US", path)) if "name" in arrays \
+        else path.stem
     times = arrays.pop("times", None)
     V = arrays.pop("vertices")
     F = arrays.pop("faces")
     return Animation(V, F, times=times, fps=fps, name=name, extras=arrays)
+
+
+def _scalar(a: np.ndarray, key: str, kinds: str, path: Path):
+    """The one value of array ``key``, of a dtype kind in ``kinds``."""
+    if a.size != 1 or a.dtype.kind not in kinds + ("iu" if "f" in kinds else ""):
+        raise UnreadableFileError(f"{path}: {key!r} must be one value, got an array of "
+                                  f"shape {a.shape} and type {a.dtype}")
+    v = a.reshape(()).item()
+    if isinstance(v, complex):
+        raise UnreadableFileError(f"{path}: {key!r} is complex ({v})")
+    return float(v) if "f" in kinds else v
 
 
 def write_npz(path: str | Path, animation: Animation, **_options) -> None:

@@ -122,8 +122,9 @@ def read_mdd(path: str | os.PathLike, *, mesh=None, faces=None, fps: float | Non
             f"{path}: not an MDD file (header says {n_frames} frames of {n_points} points)")
     offset = _MDD_HEADER.itemsize + 4 * n_frames
     X = _positions(path, offset, n_frames, n_points, ">f4", "MDD", extra=4 * n_frames)
-    times = np.fromfile(path, dtype=">f4", count=n_frames,
-                        offset=_MDD_HEADER.itemsize).astype(np.float64)
+    with np.errstate(invalid="ignore"):  # a signalling NaN: handled as bad times below
+        times = np.fromfile(path, dtype=">f4", count=n_frames,
+                            offset=_MDD_HEADER.itemsize).astype(np.float64)
     extras = {}
     if n_frames > 1 and not (np.all(np.isfinite(times)) and np.all(np.diff(times) > 0)):
         extras["mdd_times"] = times
@@ -171,7 +172,8 @@ def _positions(path: Path, offset: int, n_frames: int, n_points: int, dtype: str
             f"{path}: {kind} file {what}: its header declares {n_frames} frames of "
             f"{n_points} points ({need} bytes), the file has {have} bytes")
     X = np.fromfile(path, dtype=dtype, count=3 * n_frames * n_points, offset=offset)
-    return X.astype(np.float64).reshape(n_frames, n_points, 3)
+    with np.errstate(invalid="ignore"):  # a signalling NaN: refused by Animation below
+        return X.astype(np.float64).reshape(n_frames, n_points, 3)
 
 
 def _faces_for(path: Path, n_points: int, mesh, faces) -> np.ndarray:
@@ -319,10 +321,16 @@ def _write_cache(path, header: bytes, X: np.ndarray, animation: Animation, write
             mesh_path = path.with_name((m["stem"] if m else path.stem) + ".obj")
         from . import write  # late: the dispatcher imports this module
 
+        existed = Path(mesh_path).exists()
         write(mesh_path, Animation(animation.vertices[:1], animation.faces), force=force)
-    with open(path, "wb") as fh:
-        fh.write(header)
-        fh.write(np.ascontiguousarray(X).tobytes())
+    try:
+        with open(path, "wb") as fh:
+            fh.write(header)
+            fh.write(np.ascontiguousarray(X).tobytes())
+    except BaseException:
+        if write_mesh and not existed:  # leave nothing behind: the cache was not written
+            Path(mesh_path).unlink(missing_ok=True)
+        raise
 
 
 __all__ = ["CacheWriter", "read_pc2", "read_mdd", "write_pc2", "write_mdd", "PC2_DEFAULT_FPS"]

@@ -21,6 +21,7 @@ from ..errors import (
     FaceIndexError,
     InconsistentFramesError,
     InputError,
+    SpectrameshError,
     UnreadableFileError,
     UsageError,
 )
@@ -37,8 +38,15 @@ def _pxr():
 # --------------------------------------------------------------------------- reading
 
 
+#: Memory the isolated reader may add to its address space after its imports: this much,
+#: plus USD_MEMORY_PER_BYTE a byte of the file.
+USD_MEMORY_BASE = 512 << 20
+USD_MEMORY_PER_BYTE = 32
+
+
 def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = False,
-             fps: float | None = None, **_ignored) -> Animation:
+             fps: float | None = None, isolate: bool = True,
+             memory_limit: int | str | None = None, **_ignored) -> Animation:
     """Read an animated mesh from a USD stage (``.usd``, ``.usda``, ``.usdc``, ``.usdz``).
 
     Parameters
@@ -55,6 +63,17 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
         Nominal frame rate; default from evenly spaced time samples (in
         ``timeCodesPerSecond``), else the stage's authored ``framesPerSecond``, else its
         ``timeCodesPerSecond``.
+    isolate : bool
+        Read in a separate process (default). usd-core is not safe on untrusted bytes:
+        a damaged crate (``.usdc``) file can crash it (a segmentation fault of
+        usd-core 26.11, found by the fuzzer), which would end the caller's process;
+        isolated, that is an :class:`~spectramesh.errors.UnreadableFileError`. Costs
+        about half a second (a Python start and usd-core's import).
+    memory_limit : int or str, optional
+        Memory the isolated reader may add to its address space after its imports,
+        bytes or a size (``"4G"``); default 512 MiB plus 32 bytes a byte of the file; 0
+        for no limit. A 3.7 KB damaged crate file made usd-core take 2.7 GB and 30 s
+        before refusing it; under the limit it is refused in seconds.
 
     Returns
     -------
@@ -70,16 +89,100 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
     InconsistentFramesError
         Points or topology change size over time.
     """
-    Sdf, Usd, UsdGeom, _ = _pxr()
     path = Path(path)
+    if isolate:
+        if memory_limit is None:
+            try:
+                size = path.stat().st_size
+            except OSError:
+                size = 0
+            memory_limit = USD_MEMORY_BASE + USD_MEMORY_PER_BYTE * size
+        from ..codec.limits import parse_size
+
+        return _read_isolated(path, prim, world, fps, parse_size(memory_limit))
+    return read_here(path, prim, world, fps)
+
+
+def read_here(path: Path, prim, world: bool, fps) -> Animation:
+    """:func:`read_usd` in this process (what the isolated reader runs)."""
+    from pxr import Tf
+
+    try:
+        return _read_usd(path, prim, world, fps)
+    except SpectrameshError:
+        raise
+    except (Tf.ErrorException, TypeError, ValueError, OverflowError, IndexError) as exc:
+        # USD's own refusal of damaged data (its Tf.ErrorException), or a value of the
+        # wrong type that no explicit check caught: still a bad file.
+        raise UnreadableFileError(f"{path}: not a readable USD stage "
+                                  f"({_describe(exc)})") from None
+
+
+def _read_isolated(path: Path, prim, world: bool, fps, memory: int) -> Animation:
+    """Run :func:`read_here` in a child process under an address-space limit of
+    ``memory`` bytes (0: none); a crash of usd-core there is a bad file."""
+    import io as _io
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    from .. import errors
+    from ..codec.parallel import child_env
+
+    args = json.dumps({"path": str(path), "prim": prim, "world": bool(world), "fps": fps,
+                       "memory": int(memory)})
+    # One USD worker thread and two malloc arenas: the address space then does not grow
+    # with the machine's core count, and the limit means the same everywhere.
+    env = child_env(dict(os.environ, PXR_WORK_THREAD_LIMIT="1", MALLOC_ARENA_MAX="2"))
+    proc = subprocess.run([sys.executable, "-m", "spectramesh.io._usd_child", args],
+                          capture_output=True, env=env)
+    if proc.returncode < 0:
+        try:
+            name = signal.Signals(-proc.returncode).name
+        except ValueError:
+            name = f"signal {-proc.returncode}"
+        raise UnreadableFileError(f"{path}: not a readable USD stage (usd-core crashed "
+                                  f"reading it: {name}; with at most {memory >> 20} MiB, "
+                                  "which memory_limit= raises)")
+    if proc.returncode != 0:
+        lines = proc.stderr.decode("utf-8", "replace").strip().splitlines()
+        try:
+            err = json.loads(lines[-1])
+        except (ValueError, IndexError):
+            raise RuntimeError(f"the USD reader process failed ({proc.returncode}): "
+                               f"{lines[-1] if lines else 'no message'}") from None
+        if err.get("errno") is not None:
+            raise errors.EnvironmentFault(err.get("filename") or path,
+                                          OSError(err["errno"], err["message"]), "read")
+        cls = getattr(errors, err.get("class", ""), None)
+        if not (isinstance(cls, type) and issubclass(cls, errors.InputError)):
+            cls = UnreadableFileError
+        raise cls(err["message"])
+    with np.load(_io.BytesIO(proc.stdout), allow_pickle=False) as d:
+        times = d["times"] if d["times"].size else None
+        fps_out = float(d["fps"]) if np.isfinite(d["fps"]) else None
+        return Animation(d["vertices"], d["faces"], times=times, fps=fps_out,
+                         name=str(d["name"]))
+
+
+def _describe(exc: BaseException) -> str:
+    """A one-line summary of a pxr error (whose text may quote undecodable bytes)."""
+    try:
+        text = str(exc)
+    except Exception:  # noqa: BLE001 - Tf.ErrorException.__str__ decodes file bytes
+        text = ""
+    text = " ".join(text.split())
+    return (text[:200] + "...") if len(text) > 200 else (text or "USD could not parse it")
+
+
+def _read_usd(path: Path, prim, world: bool, fps) -> Animation:
+    Sdf, Usd, UsdGeom, _ = _pxr()
     # A layer still open in this process (a stage read before an overwrite) is stale.
     layer = Sdf.Layer.Find(str(path))
     if layer is not None:
         layer.Reload()
-    try:
-        stage = Usd.Stage.Open(str(path))
-    except Exception as exc:  # pxr raises Tf.ErrorException, which has no public base
-        raise UnreadableFileError(f"{path}: not a readable USD stage ({exc})") from None
+    stage = Usd.Stage.Open(str(path))
     if stage is None:
         raise UnreadableFileError(f"{path}: not a readable USD stage")
     mesh_prim = _find_mesh(stage, prim, path)
@@ -92,7 +195,9 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
     frames = []
     for code in codes:
         value = points_attr.Get(code)
-        P = np.asarray(value, dtype=np.float64).reshape(-1, 3) if value is not None else None
+        with np.errstate(invalid="ignore"):  # a signalling NaN: refused by Animation
+            P = np.asarray(value, dtype=np.float64).reshape(-1, 3) if value is not None \
+                else None
         if P is None or P.shape[0] == 0:
             raise EmptyAnimationError(f"{where}: no points")
         if frames and P.shape[0] != frames[0].shape[0]:
@@ -106,7 +211,11 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
 
     F = _triangles(mesh, codes, where, frames[0].shape[0])
     tcps = float(stage.GetTimeCodesPerSecond())
-    times = np.asarray(samples) / tcps if samples else None
+    if not (np.isfinite(tcps) and tcps > 0):
+        raise UnreadableFileError(f"{path}: timeCodesPerSecond is {tcps}, not a positive "
+                                  "number")
+    with np.errstate(over="ignore"):  # times beyond float64: refused by Animation
+        times = np.asarray(samples) / tcps if samples else None
     default = stage.GetDefaultPrim()
     name = default.GetCustomDataByKey("spectramesh:name") if default else None
     anim = Animation(np.stack(frames), F, times=times, fps=fps, name=name or path.stem)
