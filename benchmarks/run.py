@@ -62,7 +62,8 @@ res = evaluate(anim, dec, stream_bytes=len(data))
 info = codec.stream_info(data)
 plan = stats["plan"]
 res.update(encode_s=t_enc, decode_s=t_dec, clusters=stats["clusters"], plan=plan,
-           bases=max(stats["bases"]) if stats.get("bases") else None,
+           bases=(max(stats["bases"]) if isinstance(stats.get("bases"), list)
+                  else stats.get("bases")) or None,
            rank=plan.get("rank"), tool=plan["tool"],
            bpvf_without_connectivity=info["bpvf_without_connectivity"],
            sections={k: v["bpvf"] for k, v in info["sections"].items()},

@@ -318,3 +318,29 @@ def test_verify_stream_and_animation(long_clip, tmp_path):
     io.write(other, synthetic.bend_animation(V, F, frames=3))
     with pytest.raises(spectramesh.SpectrameshError, match="vertices"):
         sd.verify_animation(str(other), str(s))
+
+
+def test_decoder_limits_on_dask(client, long_clip, tmp_path):
+    path, anim, serial = long_clip
+    src = tmp_path / "long.smsh"
+    src.write_bytes(serial)
+    d, = sd.decode_many([src], tmp_path / "dec", client=client,
+                        limits={"max_vertices": anim.n_vertices - 1})
+    assert not d.ok and d.exit_code == 6 and "--max-vertices" in d.error
+    d, = sd.decode_many([src], tmp_path / "dec", client=client,
+                        limits={"max_vertices": anim.n_vertices})
+    assert d.ok, d.error
+
+
+def test_read_only_output_folder_fails_before_the_work_on_dask(client, long_clip, tmp_path):
+    path, _, _ = long_clip
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        if os.access(ro, os.W_OK):
+            pytest.skip("root writes into any folder")
+        r, = sd.run_clips(client, "encode", [(str(path), str(ro / "x.smsh"))])
+        assert not r.ok and r.exit_code == 5 and "x.smsh" in r.error
+    finally:
+        ro.chmod(0o755)

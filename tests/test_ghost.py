@@ -363,3 +363,13 @@ def test_ghost_stream_obeys_the_decoder_limits(refined, stream):
     with pytest.raises(DecodeLimitError, match="memory"):
         spectramesh.decode(stream, max_memory="1M")
     assert spectramesh.decode(stream, max_vertices=n).n_vertices == n
+
+
+def test_ghost_stream_info_reports_the_full_decode_cost(refined, stream):
+    from spectramesh.codec import stream_info
+
+    cost = stream_info(stream)["decode_cost"]
+    assert cost["vertices"] == refined.n_vertices
+    assert cost["frames_x_vertices"] == refined.n_frames * refined.n_vertices
+    assert cost["within_default_limits"] is True
+    assert cost["memory_bytes"] > 48 * refined.n_frames * refined.n_vertices

@@ -99,6 +99,16 @@ def _result_of(command: str, job: Job, r, params: dict | None) -> Result:
     return res
 
 
+def _decode_limits(args) -> dict:
+    """The decoder limits the command line asked for (``decode --max-vertices``,
+    ``--max-memory``, ``--no-limits``), as keywords of :func:`spectramesh.decode`."""
+    from .codec.limits import DecodeLimits
+
+    return {"limits": DecodeLimits.unlimited() if getattr(args, "no_limits", False) else None,
+            "max_vertices": getattr(args, "max_vertices", None),
+            "max_memory": getattr(args, "max_memory", None)}
+
+
 def run_distributed(args, command: str, jobs: list[Job], *, params: dict | None = None,
                     quality: bool = False, frames=None) -> int:
     """Run ``command`` ("encode" or "decode") on every job as tasks of ``--scheduler``.
@@ -169,7 +179,8 @@ def run_distributed(args, command: str, jobs: list[Job], *, params: dict | None 
                 read_options=read_options(args), quality=quality, frames=frames,
                 force=args.force, resume=args.resume,
                 send=True if args.send_inputs else None,
-                progress=progress_enabled(args), on_result=report)
+                progress=progress_enabled(args), on_result=report,
+                limits=_decode_limits(args) if command == "decode" else None)
     if results and not getattr(args, "quiet", False):
         for line in summary_table(results):
             say(args, line)

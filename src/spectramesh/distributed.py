@@ -462,10 +462,12 @@ def clip_quality(original, decoded, n_bytes: int) -> dict:
 
 
 def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
-                 frames, split: bool | None, spare_threads: bool) -> dict:
-    """The task of one stream: read, decode, write the output (here when this worker
-    sees ``probe``, the file this run made in the output folder; else its bytes come
-    back)."""
+                 frames, split: bool | None, spare_threads: bool,
+                 limits: dict | None = None) -> dict:
+    """The task of one stream: read, decode (within ``limits``: the keywords
+    ``limits``, ``max_vertices``, ``max_memory`` of :func:`spectramesh.decode`), write the
+    output (here when this worker sees ``probe``, the file this run made in the output
+    folder; else its bytes come back)."""
     from . import codec, io
     from .cli_base import read_input_bytes
 
@@ -484,7 +486,7 @@ def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
         here = _split_here(split, info["frames"] * info["vertices"], spare_threads)
         t = time.perf_counter()
         anim, runner = _run_codec(here, lambda: codec.decode(stream, frames=frames,
-                                                             workers=1))
+                                                             workers=1, **(limits or {})))
         times["decode_s"] = time.perf_counter() - t
         t = time.perf_counter()
         payload = None
@@ -690,8 +692,12 @@ def run_clips(client, kind: str, jobs: Sequence[tuple[str, str]], *, params: dic
               read_options: dict | None = None, quality: bool = False, frames=None,
               force: bool = False, resume: bool = False, split: bool | None = None,
               send: bool | None = None, progress: bool = False,
-              on_result: Callable[[ClipResult], None] | None = None) -> list[ClipResult]:
+              on_result: Callable[[ClipResult], None] | None = None,
+              limits: dict | None = None) -> list[ClipResult]:
     """Encode or decode ``jobs`` (``(input, output)`` pairs) as tasks of ``client``.
+
+    ``limits`` (decode): the decoder limits, as the keywords ``limits``, ``max_vertices``,
+    ``max_memory`` of :func:`spectramesh.decode`.
 
     Outputs are written as soon as each clip is done (atomically; nothing is overwritten
     without ``force``); results are returned, and given to ``on_result`` as soon as every
@@ -699,6 +705,8 @@ def run_clips(client, kind: str, jobs: Sequence[tuple[str, str]], *, params: dic
     parameters.
     """
     from distributed import as_completed
+
+    from .io._atomic import check_output
 
     if kind not in ("encode", "decode"):
         raise UsageError(f"run_clips: kind is 'encode' or 'decode', not {kind!r}")
@@ -724,6 +732,11 @@ def run_clips(client, kind: str, jobs: Sequence[tuple[str, str]], *, params: dic
                 results[i] = _failed(inp, out, OutputExistsError(
                     f"{out} exists; use --force (-f) to overwrite it, or --resume"))
                 continue
+        try:  # a read-only or missing output folder now, not after the clip's work
+            check_output(out, force=True, directory=Path(out).is_dir())
+        except Exception as exc:  # noqa: BLE001 - this clip's failure, reported
+            results[i] = _failed(inp, out, exc)
+            continue
         pending.append(i)
 
     # Which inputs (and the mesh of a point cache) the workers see as this process does.
@@ -760,7 +773,8 @@ def run_clips(client, kind: str, jobs: Sequence[tuple[str, str]], *, params: dic
             return client.submit(_encode_clip, src, data, mesh_src, mesh_data, params,
                                  read_options, quality, split, spare, key=key, pure=False)
         return client.submit(_decode_clip, src, data, out, probes.get(str(Path(out).parent)),
-                             force or resume, frames, split, spare, key=key, pure=False)
+                             force or resume, frames, split, spare, limits, key=key,
+                             pure=False)
 
     futures = {submit(i): i for i in pending}
     bar = _StderrBar(list(futures)) if progress and futures else None
@@ -851,15 +865,14 @@ def _exist(paths: list[str]) -> list[bool]:
 def _finish(kind: str, inp: str, out: str, res: dict, force: bool, sent: bool) -> ClipResult:
     """Write a finished clip's output (when it came back as bytes) and say how it went."""
     from . import metrics
-    from .io._atomic import atomic_path
+    from .io._atomic import write_bytes
 
     if not res.get("ok"):
         return ClipResult(inp, out, False, error=res["error"], error_type=res["error_type"],
                           exit_code=res["exit_code"], sent=sent, detail=res)
     try:
         if res.get("data") is not None:
-            with atomic_path(out, force=force) as tmp:
-                tmp.write_bytes(res["data"])
+            write_bytes(out, res["data"], force=force)  # unnamed until complete
     except Exception as exc:  # noqa: BLE001 - this clip's output, reported
         return _failed(inp, out, exc)
     frames = res.get("stream_frames", res["frames"])
@@ -928,14 +941,14 @@ def encode_many(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike, 
 def decode_many(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike, *, client,
                 fmt: str = "npz", frames=None, force: bool = False, resume: bool = False,
                 split: bool | None = None, send: bool | None = None,
-                progress: bool = False) -> list[ClipResult]:
+                progress: bool = False, limits: dict | None = None) -> list[ClipResult]:
     """Decode many ``.smsh`` streams on a Dask cluster into ``out_dir/NAME.<fmt>``.
 
     Workers write the outputs themselves when they see ``out_dir`` (a shared file
     system), else the files come back here. ``frames`` selects frames as
     :func:`spectramesh.decode` does; the other parameters are those of
     :func:`encode_many` (``resume`` checks an output's CRCs and counts,
-    :func:`verify_animation`).
+    :func:`verify_animation`; ``limits`` as in :func:`run_clips`).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -946,7 +959,7 @@ def decode_many(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike, 
         jobs.append((str(p), str(out / f"{stem}.{fmt}")))
     _check_names(jobs)
     return run_clips(client, "decode", jobs, frames=frames, force=force,
-                     resume=resume, split=split, send=send, progress=progress)
+                     resume=resume, split=split, send=send, progress=progress, limits=limits)
 
 
 def _check_names(jobs) -> None:

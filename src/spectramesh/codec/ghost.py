@@ -371,8 +371,11 @@ class GhostDecoder:
 
 
 def _guard(fn, *args, where=("GHOST", None)):
+    """Run a decoding step; anything but a FormatError becomes CorruptStreamError
+    (floating-point overflow silent, as in the decoder's own guard)."""
     try:
-        return fn(*args)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return fn(*args)
     except FormatError:
         raise
     except (SpectrameshError, ValueError, IndexError, OverflowError, ArithmeticError,
@@ -403,14 +406,17 @@ def decode_ghost(data, *, frames=None, progress=False, workers: int | None = Non
     need = np.unique(np.concatenate([want, g.details]))
     # the full faces decode in another process while this one decodes the ghost
     mv, _ = dec._conn
-    pool, job = _background(_faces_task, bytes(mv), p.n_vertices, p.n_faces)
+    pool, job = _background(_faces_task, bytes(mv), p.n_vertices, p.n_faces, workers=workers)
     try:
         inner = decode(bytes(g.inner), frames=need, progress=progress, workers=workers,
                        limits=limits)
-    finally:
-        faces = _finish(pool, job)
+    except BaseException:
+        _abort(pool)
+        raise
+    faces = _finish(pool, job)
     dec.faces = faces
     dec.ghost_faces = inner.faces
+    keys = _guard(lambda: dec.keys)  # the detail key-frames
     G_all = inner.vertices  # (len(need), g, 3), world positions
     G = G_all[np.searchsorted(need, want)]
     out = np.empty((want.size, p.n_vertices, 3))
@@ -420,10 +426,10 @@ def decode_ghost(data, *, frames=None, progress=False, workers: int | None = Non
         if not mine.size:
             continue
         coded = mine[want[mine] != g.details[d]]
-        out[mine[want[mine] == g.details[d]]] = dec.keys[d]  # the detail key-frame itself
+        out[mine[want[mine] == g.details[d]]] = keys[d]  # the detail key-frame itself
         if coded.size:
             rest = G_all[np.searchsorted(need, g.details[d])]
-            tasks.append((dec.keys[d], dec.faces, g.kept, dec.ghost_faces, dec.reimpose, rest,
+            tasks.append((keys[d], dec.faces, g.kept, dec.ghost_faces, dec.reimpose, rest,
                           G[coded]))
             slots.append(coded)
     results = run_tasks(_guarded_transfer, tasks, workers)
@@ -459,10 +465,11 @@ def decode_ghost_frames(data, frames=None, *, max_states: int = 1, limits=None
     states: OrderedDict[int, DetailTransfer] = OrderedDict()
     max_states = max(1, int(max_states))
     check_ghost_limits(p.n_vertices, min(int(sel.size), 1), limits, transfers=max_states)
+    keys = _guard(lambda: dec.keys) if sel.size else None  # and the full faces
     for f, Gf in decode_frames(bytes(g.inner), sel, max_states=max_states, limits=limits):
         d = int(g.labels[f])
         if f == g.details[d]:
-            yield f, dec.keys[d].copy()
+            yield f, keys[d].copy()
             continue
         if d in states:
             states.move_to_end(d)
@@ -509,6 +516,22 @@ def ghost_stream_info(data) -> dict:
     conn = sizes.get("CONNECTIVITY", 0) + inner["sections"].get("CONNECTIVITY", {}).get(
         "bytes", 0)
     out = dict(inner)
+    # what a full decode takes: the inner stream's decode plus the full mesh's share
+    from ..errors import DecodeLimitError
+    from .limits import check_ghost_limits, ghost_memory
+
+    ic = dict(inner.get("decode_cost", {}))
+    try:
+        check_ghost_limits(p.n_vertices, p.n_frames, None)
+        full_ok = True
+    except DecodeLimitError:
+        full_ok = False
+    ic.update(vertices=int(p.n_vertices), faces=int(p.n_faces),
+              frames_x_vertices=int(fv),
+              memory_bytes=int(ic.get("memory_bytes", 0)) + ghost_memory(p.n_vertices,
+                                                                        p.n_frames),
+              within_default_limits=bool(ic.get("within_default_limits", True)) and full_ok)
+    out["decode_cost"] = ic
     out.update({
         "bytes": total, "bpvf": 8.0 * total / fv,
         "bpvf_without_connectivity": 8.0 * (total - conn) / fv,
@@ -632,6 +655,21 @@ FLOOR_FRAMES = 12
 def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = None,
                  workers: int | None = None, progress=False, details: int | None = None,
                  reimpose: bool = True, **params) -> bytes:
+    """Encode ``animation`` through a ghost of about ``n_ghost`` vertices (see
+    :func:`_encode_ghost`); an error or Ctrl-C stops its background process at once."""
+    pools: list = []
+    try:
+        return _encode_ghost(animation, n_ghost, pools, stats=stats, workers=workers,
+                             progress=progress, details=details, reimpose=reimpose, **params)
+    except BaseException:
+        for pool in pools:
+            _abort(pool)
+        raise
+
+
+def _encode_ghost(animation: Animation, n_ghost: int, pools: list, *,
+                  stats: dict | None = None, workers: int | None = None, progress=False,
+                  details: int | None = None, reimpose: bool = True, **params) -> bytes:
     """Encode ``animation`` through a ghost of about ``n_ghost`` vertices.
 
     Parameters
@@ -639,6 +677,8 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
     animation : Animation
     n_ghost : int
         Ghost vertices wanted (see :func:`ghost_target`).
+    pools : list
+        Receives the background process pools started (for the caller to stop).
     stats : dict, optional
         Filled as :func:`spectramesh.codec.encode` does, plus ``"ghost"``: the ghost's
         size, the detail key-frames and their bits, the transfer's error floor and the
@@ -652,8 +692,10 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
         :class:`~spectramesh.codec.params.EncodeParams` fields; the inner stream gets
         them, with a target translated to the ghost.
     """
+    from .components import keyframe_bits, separate_merged_vertices
     from .decoder import decode
     from .encoder import encode
+    from .limits import DecodeLimits
 
     t0 = time.perf_counter()
     p = EncodeParams(**params)
@@ -669,7 +711,8 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
         # The full connectivity in the caller's exact face order (the slowest coder on
         # big meshes) is coded by another process meanwhile.
         conn = None
-        pool, conn_job = _background(encode_connectivity, F, n)
+        pool, conn_job = _background(encode_connectivity, F, n, workers=workers)
+        pools.append(pool)
     dec = qem_decimation(X[0], F, int(n_ghost))
     kept = dec.kept
     # The ghost's faces are ours to order: the coder's own order (smaller), as the inner
@@ -698,7 +741,15 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
     else:  # for the KG asked for (else the default one)
         bits = detail_bits(X[detail_frames], F, target if kind == "kg" else DEFAULT_TARGET_KG,
                            denom, n_frames, MIN_DETAIL_BITS)
-    key_bytes, keys = encode_keyframes(X[detail_frames], F, bits=bits)
+    # Small components and merged vertices must survive the grid (components.py), as in
+    # the codec's own key-frames.
+    K = X[detail_frames]
+    bits, why = keyframe_bits(K, F, bits)
+    if why:
+        warnings.warn(why, UserWarning, stacklevel=3)
+    K = separate_merged_vertices(K, F, bits)
+    key_bytes, keys = encode_keyframes(K, F, bits=bits)
+    del K
     rec = _Reconstruction(keys, F, kept, Fg, reimpose, detail_frames, labels, G)
     t_setup = time.perf_counter() - t0
 
@@ -747,7 +798,7 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
         inner_stats: dict = {}
         inner = encode(ghost_anim, stats=inner_stats, workers=workers, progress=progress,
                        ghost=False, **inner_params)
-        back = decode(inner, workers=workers)
+        back = decode(inner, workers=workers, limits=DecodeLimits.unlimited())  # our own
         if not np.array_equal(back.faces, Fg):  # (the coder keeps its own order: a guard)
             raise RuntimeError("the inner stream's faces came back in another order")
         G_hat = back.vertices
@@ -816,22 +867,37 @@ def encode_ghost(animation: Animation, n_ghost: int, *, stats: dict | None = Non
     return data
 
 
-def _background(fn, *args):
+def _background(fn, *args, workers: int | None = None):
     """Start ``fn(*args)`` in another process (fork, where it is safe); return the pool
     and the future (or ``(None, args)`` to run it later, in this process)."""
     import multiprocessing as mp
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from .parallel import _sigint_held, _worker_init, default_workers
+    from .parallel import _RUNNER, _sigint_held, _worker_init, default_workers
 
-    if default_workers(2) < 2 or "fork" not in mp.get_all_start_methods() or os.name != "posix":
+    # inline: one worker asked for, a task runner in charge (Dask), or no safe fork
+    if workers == 1 or _RUNNER.get() is not None or default_workers(2) < 2 \
+            or "fork" not in mp.get_all_start_methods() or os.name != "posix":
         return None, (fn, args)
     # like run_tasks' workers: it ends with this process, and Ctrl-C is this one's
     pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"),
                                initializer=_worker_init, initargs=(os.getpid(),))
-    with _sigint_held():
-        return pool, pool.submit(fn, *args)
+    try:
+        with _sigint_held():
+            return pool, pool.submit(fn, *args)
+    except BaseException:
+        _abort(pool)
+        raise
+
+
+def _abort(pool) -> None:
+    """Stop a :func:`_background` process now (an error or Ctrl-C), not after its job."""
+    if pool is None:
+        return
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _finish(pool, job):
@@ -840,9 +906,12 @@ def _finish(pool, job):
         fn, args = job
         return fn(*args)
     try:
-        return job.result()
-    finally:
-        pool.shutdown()
+        out = job.result()
+    except BaseException:
+        _abort(pool)
+        raise
+    pool.shutdown()
+    return out
 
 
 def _section(data: bytes, tag: SectionTag) -> memoryview:

@@ -41,7 +41,7 @@ import numpy as np
 from ..errors import DecodeLimitError, UsageError
 
 __all__ = ["DecodeCost", "DecodeLimits", "check_ghost_limits", "check_limits", "decode_cost",
-           "parse_size", "resolve_limits"]
+           "ghost_memory", "parse_size", "resolve_limits"]
 
 #: Default ``max_vertices``.
 DEFAULT_MAX_VERTICES = 1 << 22
@@ -296,6 +296,15 @@ def check_limits(stream, limits: DecodeLimits | None, frames: np.ndarray | None 
     return cost
 
 
+def ghost_memory(n_vertices: int, n_frames: int, transfers: int = 1) -> int:
+    """Estimated bytes the full mesh of a ghost stream adds to a decode of ``n_frames``
+    frames with ``transfers`` detail transfers at once (the inner stream's own cost
+    apart): a factored Laplacian per transfer, like a cluster's solver, and the frames
+    made and gathered."""
+    V, n = int(n_vertices), int(n_frames)
+    return _PER_V * V * max(1, int(transfers)) + (_PER_FV + _PER_NV) * n * V
+
+
 def check_ghost_limits(n_vertices: int, n_frames: int, limits: DecodeLimits | None, *,
                        transfers: int = 1) -> None:
     """Refuse a ghost stream (``codec/ghost.py``) whose full mesh is beyond ``limits``.
@@ -312,7 +321,7 @@ def check_ghost_limits(n_vertices: int, n_frames: int, limits: DecodeLimits | No
     """
     lim = limits if limits is not None else DecodeLimits()
     V, n = int(n_vertices), int(n_frames)
-    memory = _PER_V * V * max(1, int(transfers)) + (_PER_FV + _PER_NV) * n * V
+    memory = ghost_memory(V, n, transfers)
     need = max(memory, 32 * n * V)
     raise_memory = f"--max-memory {_size_option(need)}, or max_memory={need}"
     if lim.max_vertices is not None and V > lim.max_vertices:

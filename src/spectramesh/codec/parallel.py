@@ -154,6 +154,9 @@ def _worker_init(parent_pid: int) -> None:
     stops the workers itself (otherwise each worker prints its own KeyboardInterrupt
     traceback)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # terminate() must end a worker, not raise the command line's SIGTERM exception in
+    # its task (which the pool would catch and send back)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     die_with_parent(parent_pid)
 
 
@@ -173,7 +176,9 @@ def _sigint_held() -> Iterator[None]:
     next bytecode, inside the fork. So SIGINT only sets a flag during the block; the
     previous handler runs after it. (Off the main thread, signals are not ours to hold.)
     """
-    if threading.current_thread() is not threading.main_thread():
+    # A handler installed from C (an embedding host) reads as None and cannot be put back.
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGINT) is None:
         yield
         return
     caught: list[int] = []
@@ -182,11 +187,8 @@ def _sigint_held() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
-        if caught:
-            if callable(previous):
-                previous(signal.SIGINT, None)
-            elif previous == signal.SIG_DFL:
-                raise KeyboardInterrupt
+        if caught:  # now as it would have been: KeyboardInterrupt, the default, or nothing
+            signal.raise_signal(signal.SIGINT)
 
 
 def progress_bar(progress, desc: str, total: int):
