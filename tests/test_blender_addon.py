@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import ast
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -234,8 +235,10 @@ def test_run_cancel_stops_the_command(tmp_path):
     t0 = time.monotonic()
     run.cancel()
     assert not run.poll() and time.monotonic() - t0 < 10
-    # A command that ignores Ctrl-C is terminated after the grace period.
+    # Started with Ctrl-C ignored (Blender from a background shell), it still stops; one
+    # that ignores SIGTERM too is killed after the grace period.
     stubborn = ("import signal, sys, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                "signal.signal(signal.SIGTERM, signal.SIG_IGN); "
                 "print('ready', flush=True); time.sleep(60)")
     run = runner.Run(sys.executable, ["-c", stubborn])
     while "ready" not in run.stdout:
@@ -246,13 +249,18 @@ def test_run_cancel_stops_the_command(tmp_path):
 
 
 def test_cancelled_encode_leaves_nothing(tmp_path, command):
-    """Cancelling spectramesh mid-encode (Ctrl-C) leaves nothing in the folder (its
-    output is created only once the stream is ready)."""
+    """Cancelling spectramesh mid-encode (SIGTERM, unwound like Ctrl-C) leaves nothing
+    in the folder (its output is created only once the stream is ready), also when it
+    was started with SIGINT ignored (as from a background shell)."""
     V, F = synthetic.bumpy_sphere(4)
     io.write(tmp_path / "big.npz", synthetic.bend_animation(V, F, frames=30))
     out = tmp_path / "big.smsh"
-    run = runner.Run(command, ["--progress", "encode", str(tmp_path / "big.npz"), "-o",
-                               str(out)])
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited by the command
+    try:
+        run = runner.Run(command, ["--progress", "encode", str(tmp_path / "big.npz"), "-o",
+                                   str(out)])
+    finally:
+        signal.signal(signal.SIGINT, previous)
     deadline = time.monotonic() + 60
     while run.status is None or run.status.step == "read":  # into the encode
         assert run.poll() and time.monotonic() < deadline, "the encode never started"

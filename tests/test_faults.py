@@ -33,7 +33,10 @@ needs_proc = pytest.mark.skipif(not LINUX_PROC, reason="lists processes through 
 
 # The CLI with two worker processes whatever the machine's core count (a one-core CI
 # runner would otherwise encode in one process and start no pool at all).
-CLI_TWO_WORKERS = ("import sys; import spectramesh.codec.parallel as p; "
+# SIGINT as in a terminal's foreground job: a test run from a background shell (``make
+# test &``) would pass SIGINT on ignored, and the CLI rightly keeps ignoring it.
+CLI_TWO_WORKERS = ("import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+                   "import sys; import spectramesh.codec.parallel as p; "
                    "p.default_workers = lambda n: min(2, n); "
                    "from spectramesh.cli import main; sys.exit(main(sys.argv[1:]))")
 

@@ -165,30 +165,39 @@ def _pinned(fn: Callable, args: tuple):
         return fn(*args)
 
 
+_HELD_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM") if hasattr(signal, n))
+
+
 @contextlib.contextmanager
 def _sigint_held() -> Iterator[None]:
-    """Hold Ctrl-C back during the block and deliver it just after.
+    """Hold Ctrl-C (and SIGTERM, which the command line unwinds the same way) back during
+    the block and deliver it just after.
 
-    Python swallows a KeyboardInterrupt raised while ``os.fork``'s handlers run
-    ("Exception ignored"), so a Ctrl-C that lands as the workers are forked would be lost
-    and the encode would go on. Blocking the signal is not enough: the kernel then hands
-    it to another thread (BLAS's), and Python still raises it in the main thread at the
-    next bytecode, inside the fork. So SIGINT only sets a flag during the block; the
-    previous handler runs after it. (Off the main thread, signals are not ours to hold.)
+    Python swallows an exception raised while ``os.fork``'s handlers run ("Exception
+    ignored"), so a Ctrl-C that lands as the workers are forked would be lost and the
+    encode would go on. Blocking the signal is not enough: the kernel then hands it to
+    another thread (BLAS's), and Python still runs the handler in the main thread at the
+    next bytecode, inside the fork. So the signals only set a flag during the block and
+    are raised again after it, to the handlers they had. (Off the main thread, signals
+    are not ours to hold; a handler installed from C reads as None and is left alone.)
     """
-    # A handler installed from C (an embedding host) reads as None and cannot be put back.
-    if threading.current_thread() is not threading.main_thread() or \
-            signal.getsignal(signal.SIGINT) is None:
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
     caught: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    previous = {}
+    for sig in _HELD_SIGNALS:
+        old = signal.getsignal(sig)
+        if old is None or old == signal.SIG_IGN:
+            continue
+        previous[sig] = signal.signal(sig, lambda signum, frame: caught.append(signum))
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
-        if caught:  # now as it would have been: KeyboardInterrupt, the default, or nothing
-            signal.raise_signal(signal.SIGINT)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+        for sig in dict.fromkeys(caught):  # now as they would have been
+            signal.raise_signal(sig)
 
 
 def progress_bar(progress, desc: str, total: int):

@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import signal
 import subprocess
 import threading
 import time
@@ -311,19 +310,14 @@ class Run:
     def cancel(self, grace: float = 5.0) -> None:
         """Stop the command if it still runs.
 
-        It gets Ctrl-C (SIGINT) first: spectramesh then stops its workers, and it creates
-        its output only once the stream is ready, so nothing is left behind. Only if it
-        has not ended within ``grace`` seconds (or on Windows) is it terminated, then
-        killed (its workers end with it).
+        It gets SIGTERM, which spectramesh unwinds like Ctrl-C: it stops its workers, and
+        it creates its output only once the stream is ready, so nothing is left behind.
+        (Not SIGINT: a Blender started from a script or a background shell passes SIGINT
+        on ignored, and the command would finish instead.) If it has not ended within
+        ``grace`` seconds it is killed (its workers end with it).
         """
-        if self._proc.poll() is None and os.name == "posix":
-            self._proc.send_signal(signal.SIGINT)
-            try:
-                self._proc.wait(timeout=grace)
-            except subprocess.TimeoutExpired:
-                pass
         if self._proc.poll() is None:
-            self._proc.terminate()
+            self._proc.terminate()  # SIGTERM; TerminateProcess on Windows
             try:
                 self._proc.wait(timeout=grace)
             except subprocess.TimeoutExpired:
