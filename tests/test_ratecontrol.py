@@ -85,6 +85,17 @@ def test_target_bpvf_is_reached_in_its_window(walker, target):
     assert st["reached"]["bpvf"] == pytest.approx(bpvf)
 
 
+def test_size_target_quality_matches_the_kg_target_at_that_size(walker):
+    """A size target picks a plan about as good as a KG target does at that size (its
+    key-frame grid once came from the trajectory step alone: 6 bits, a KG floor of 2.8 %
+    on horse_gallop at 0.6 bpvf, where the KG mode gave 0.9 %)."""
+    data, out, st = _encode(walker, target_kg=1.0)
+    size = 8.0 * len(data) / (walker.n_frames * walker.n_vertices)
+    data2, out2, st2 = _encode(walker, target_bpvf=size * 1.02)
+    assert metrics.kg_error(walker.vertices, out2.vertices) <= 1.25 * \
+        metrics.kg_error(walker.vertices, out.vertices), (st["plan"], st2["plan"])
+
+
 def test_target_lr(walker):
     ref = metrics.lr_error(walker.vertices, _encode(walker, target_kg=1.0)[1].vertices,
                            walker.faces)

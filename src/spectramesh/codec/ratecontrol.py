@@ -613,8 +613,14 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         K = min(SPECTRAL_BASES, default_bases(n)) if p.bases is None else int(p.bases)
         lay = _pca_layout(p.layout, ClusterTool.SPECTRAL_PCA)
         start = vertex_step
+        ref = state["best"] or state["closest"]
         if p.keyframe_bits is not None:
             bits = int(p.keyframe_bits)
+        elif kind == "bpvf" and ref is not None:
+            # a size target: the key-frame grid for the KG the vertex tool reached at that
+            # size (a grid from the trajectory step alone was far too coarse: 6 bits on
+            # horse at 0.6 bpvf, a key-frame floor of KG 2.8 %)
+            bits = _spectral_bits(ref.step, prep, "kg", float(ref.kg))
         else:
             guess = start if start is not None else _Candidate(prep, p, False).start_step(
                 kind, target)
