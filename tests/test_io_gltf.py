@@ -627,3 +627,26 @@ def test_cesium_man_matches_reference_bake(weld, ref):
     glb = shared_file("cesium_man/CesiumMan.glb")
     A = read_gltf(glb, fps=30, weld=weld)
     _check_against(A, shared_file(f"cesium_man/{ref}"), welded=weld)
+
+
+def test_buffer_uri_no_file_can_have_is_bad_input(tmp_path):
+    # a mutated data URI read as a file name of 6 000 characters: ENAMETOOLONG from the
+    # file system, which is the glTF's fault, not the machine's (found by the fuzzer)
+    import json
+
+    from spectramesh import io
+    from spectramesh.errors import EnvironmentFault, UnreadableFileError
+
+    doc = {"asset": {"version": "2.0"}, "buffers": [{"uri": "d\x7fta" + "A" * 6000,
+                                                      "byteLength": 12}],
+           "bufferViews": [{"buffer": 0, "byteLength": 12}],
+           "accessors": [{"bufferView": 0, "componentType": 5126, "count": 1,
+                          "type": "VEC3"}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+           "nodes": [{"mesh": 0}], "scenes": [{"nodes": [0]}], "scene": 0}
+    p = tmp_path / "long.gltf"
+    p.write_text(json.dumps(doc))
+    with pytest.raises(UnreadableFileError, match="not a file name") as e:
+        io.read(p)
+    assert not isinstance(e.value, EnvironmentFault)
+    assert len(str(e.value)) < 400

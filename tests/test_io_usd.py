@@ -164,3 +164,13 @@ def test_not_a_stage(tmp_path):
     p.write_text("this is not usd")
     with pytest.raises(UnreadableFileError):
         read(p)
+
+
+def test_describe_cuts_a_huge_message_before_splitting_it():
+    # a damaged stage once made usd-core's message so long that splitting it ran a
+    # fuzz case out of memory (tests/fuzz/crashes/usdc-message-memoryerror-*.usdc)
+    from spectramesh.io.usd import _describe
+
+    text = _describe(RuntimeError("x " * 5_000_000))
+    assert len(text) <= 203 and text.endswith("...")
+    assert _describe(RuntimeError("short")) == "short"

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import errno
 import importlib.resources
 import json
 import math
@@ -348,16 +349,29 @@ class _Document:
         rel = urllib.parse.unquote(uri)
         parsed = urllib.parse.urlsplit(uri)
         folder = self.path.parent.resolve()
-        file = (folder / rel).resolve()
+        try:
+            file = (folder / rel).resolve()
+        except (OSError, ValueError):  # a name no file can have (NUL, too long, a loop)
+            raise self.fail(f"buffer {index} refers to {_short(uri)}, which is not a file "
+                            "name") from None
         if parsed.scheme or Path(rel).is_absolute() or folder not in (file, *file.parents):
-            raise self.fail(f"buffer {index} refers to {uri!r}: buffers are read only from "
-                            "files in the glTF's folder")
+            raise self.fail(f"buffer {index} refers to {_short(uri)}: buffers are read only "
+                            "from files in the glTF's folder")
         try:
             if not file.is_file():
                 raise FileNotFoundError(uri)
             return file.read_bytes()
         except FileNotFoundError:
-            raise self.fail(f"buffer {index} refers to {uri!r}, which is missing") from None
+            raise self.fail(f"buffer {index} refers to {_short(uri)}, which is missing") \
+                from None
+        except OSError as exc:
+            # the file's own content named something no file can be (a name too long, a
+            # path through a non-folder): a bad glTF, not a fault of this machine
+            if exc.errno in (errno.ENAMETOOLONG, errno.ENOTDIR, errno.EINVAL, errno.ELOOP):
+                raise self.fail(f"buffer {index} refers to {_short(uri)}, which is not a "
+                                f"file name ({errno.errorcode.get(exc.errno, exc.errno)})") \
+                    from None
+            raise
 
     def view(self, index: int) -> tuple[memoryview, int | None]:
         """Return the bytes of bufferView ``index`` and its byteStride."""
@@ -1080,3 +1094,9 @@ def write_gltf(path, animation: Animation, *, file_name: str | None = None,
 
 
 __all__ = ["read_gltf", "write_gltf", "sample_path"]
+
+
+def _short(uri: str) -> str:
+    """A URI for a message: quoted, and cut when long (a mutated data URI can be
+    megabytes)."""
+    return repr(uri) if len(uri) <= 120 else repr(uri[:100]) + f"... ({len(uri)} characters)"

@@ -172,8 +172,10 @@ def _describe(exc: BaseException) -> str:
         text = str(exc)
     except Exception:  # noqa: BLE001 - Tf.ErrorException.__str__ decodes file bytes
         text = ""
-    text = " ".join(text.split())
-    return (text[:200] + "...") if len(text) > 200 else (text or "USD could not parse it")
+    long = len(text) > 200
+    text = " ".join(text[:4096].split())  # (a damaged stage's message can be gigabytes)
+    long = long or len(text) > 200
+    return (text[:200] + "...") if long else (text or "USD could not parse it")
 
 
 def _read_usd(path: Path, prim, world: bool, fps) -> Animation:
