@@ -116,9 +116,12 @@ def test_finer_target_costs_more_and_default_aims_at_the_documented_quality(walk
 
 
 def test_unreachable_target_warns_and_gives_the_closest(walker):
-    with pytest.warns(UserWarning, match="no plan reaches"):
+    with pytest.warns(UserWarning, match="no plan reaches") as rec:
         data = spectramesh.encode(walker, target_bpvf=0.01, workers=1)
     assert spectramesh.decode(data).vertices.shape == walker.vertices.shape
+    # a size target says what the closest stream's quality is, and where bits are left
+    text = str(rec[0].message)
+    assert "at KG" in text and "--any-face-order" in text
 
 
 def test_one_target_at_a_time(walker):

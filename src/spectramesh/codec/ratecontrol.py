@@ -670,8 +670,15 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                              f"{', '.join(o.name for o in outcomes) or 'none'})")
         import warnings
 
+        hint = ""
+        if kind == "bpvf":
+            hint = f" at KG {float(closest.kg):.3g} %"
+            if not p.any_face_order:
+                # the faces in the caller's order are often most of a small budget
+                hint += ("; --any-face-order (any_face_order=True) codes the faces in "
+                         "fewer bits, the vertex order still exact")
         warnings.warn(f"no plan reaches {kind} <= {target:g}; the closest reached "
-                      f"{closest.metric(kind, fv):.4g}", stacklevel=3)
+                      f"{closest.metric(kind, fv):.4g}{hint}", stacklevel=3)
         best = closest
     data, plan, kg, lr = best.build()
     if not missed and kind != "bpvf" and isinstance(best.cand, SpectralCandidate):
