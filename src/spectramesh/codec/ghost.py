@@ -48,7 +48,7 @@ from ..coding.connectivity import (
     encode_connectivity_any_order,
 )
 from ..coding.keyframes import decode_keyframes, dequantize, encode_keyframes, quantization_grid
-from ..errors import CorruptStreamError, FormatError, SpectrameshError, UsageError
+from ..errors import CorruptStreamError, FormatError, UsageError
 from ..geometry.prolongation import ghost_correspondence
 from ..geometry.simplify import qem_decimation
 from ..transfer.detail import DetailTransfer
@@ -371,17 +371,11 @@ class GhostDecoder:
 
 
 def _guard(fn, *args, where=("GHOST", None)):
-    """Run a decoding step; anything but a FormatError becomes CorruptStreamError
-    (floating-point overflow silent, as in the decoder's own guard)."""
-    try:
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            return fn(*args)
-    except FormatError:
-        raise
-    except (SpectrameshError, ValueError, IndexError, OverflowError, ArithmeticError,
-            np.linalg.LinAlgError) as exc:
-        raise CorruptStreamError(f"stream decodes to invalid data: {exc}", section=where[0],
-                                 offset=where[1]) from exc
+    """The decoder's guard (:func:`spectramesh.codec.decoder._guard`), located in GHOST by
+    default (imported late: the decoder imports this module)."""
+    from .decoder import _guard as guard
+
+    return guard(fn, *args, where=where)
 
 
 def decode_ghost(data, *, frames=None, progress=False, workers: int | None = None,
@@ -874,7 +868,7 @@ def _background(fn, *args, workers: int | None = None):
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from .parallel import _RUNNER, _sigint_held, _worker_init, default_workers
+    from .parallel import _RUNNER, _signals_held, _worker_init, default_workers
 
     # inline: one worker asked for, a task runner in charge (Dask), or no safe fork
     if workers == 1 or _RUNNER.get() is not None or default_workers(2) < 2 \
@@ -884,7 +878,7 @@ def _background(fn, *args, workers: int | None = None):
     pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"),
                                initializer=_worker_init, initargs=(os.getpid(),))
     try:
-        with _sigint_held():
+        with _signals_held():
             return pool, pool.submit(fn, *args)
     except BaseException:
         _abort(pool)

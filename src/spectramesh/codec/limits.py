@@ -248,6 +248,11 @@ def _size_option(n: int) -> str:
     return str(n)
 
 
+def _refuse(what: str, cap: int, how: str) -> None:
+    raise DecodeLimitError(f"the stream asks for {what}, more than the decoder's limit "
+                           f"of {cap:,}; if you trust it, raise the limit ({how})")
+
+
 def check_limits(stream, limits: DecodeLimits | None, frames: np.ndarray | None = None,
                  workers: int = 1, *, streaming: bool = False) -> DecodeCost:
     """Refuse a stream beyond ``limits``; return its cost with the worker count to use.
@@ -267,19 +272,15 @@ def check_limits(stream, limits: DecodeLimits | None, frames: np.ndarray | None 
     need = max(one.memory_bytes, 32 * cost.vertices_x_bases, 32 * cost.frames_x_vertices)
     raise_memory = f"--max-memory {_size_option(need)}, or max_memory={need}"
 
-    def refuse(what: str, cap: int, how: str) -> None:
-        raise DecodeLimitError(f"the stream asks for {what}, more than the decoder's limit "
-                               f"of {cap:,}; if you trust it, raise the limit ({how})")
-
     if lim.max_vertices is not None and cost.vertices > lim.max_vertices:
-        refuse(f"{cost.vertices:,} vertices", lim.max_vertices,
+        _refuse(f"{cost.vertices:,} vertices", lim.max_vertices,
                f"--max-vertices {cost.vertices}, or max_vertices={cost.vertices}")
     if lim.max_vertices_x_bases is not None and cost.vertices_x_bases > lim.max_vertices_x_bases:
-        refuse(f"a basis of {cost.vertices:,} vertices x {cost.max_bases:,} "
+        _refuse(f"a basis of {cost.vertices:,} vertices x {cost.max_bases:,} "
                f"({cost.vertices_x_bases:,} values)", lim.max_vertices_x_bases, raise_memory)
     if lim.max_frames_x_vertices is not None and \
             cost.frames_x_vertices > lim.max_frames_x_vertices:
-        refuse(f"{cost.frames:,} frames x {cost.vertices:,} vertices "
+        _refuse(f"{cost.frames:,} frames x {cost.vertices:,} vertices "
                f"({cost.frames_x_vertices:,} positions)", lim.max_frames_x_vertices,
                raise_memory + "; or decode fewer frames (--frames)")
     if lim.max_memory is not None and cost.memory_bytes > lim.max_memory:
@@ -325,15 +326,10 @@ def check_ghost_limits(n_vertices: int, n_frames: int, limits: DecodeLimits | No
     need = max(memory, 32 * n * V)
     raise_memory = f"--max-memory {_size_option(need)}, or max_memory={need}"
     if lim.max_vertices is not None and V > lim.max_vertices:
-        raise DecodeLimitError(
-            f"the stream asks for {V:,} vertices, more than the decoder's limit of "
-            f"{lim.max_vertices:,}; if you trust it, raise the limit (--max-vertices {V}, "
-            f"or max_vertices={V})")
+        _refuse(f"{V:,} vertices", lim.max_vertices, f"--max-vertices {V}, or max_vertices={V}")
     if lim.max_frames_x_vertices is not None and n * V > lim.max_frames_x_vertices:
-        raise DecodeLimitError(
-            f"the stream asks for {n:,} frames x {V:,} vertices ({n * V:,} positions), "
-            f"more than the decoder's limit of {lim.max_frames_x_vertices:,}; if you "
-            f"trust it, raise the limit ({raise_memory}; or decode fewer frames (--frames))")
+        _refuse(f"{n:,} frames x {V:,} vertices ({n * V:,} positions)",
+                lim.max_frames_x_vertices, raise_memory + "; or decode fewer frames (--frames)")
     if lim.max_memory is not None and memory > lim.max_memory:
         raise DecodeLimitError(
             f"decoding this stream would take about {_fmt(memory)} of memory ({n:,} frames "

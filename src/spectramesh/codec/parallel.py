@@ -169,7 +169,7 @@ _HELD_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM") if hasat
 
 
 @contextlib.contextmanager
-def _sigint_held() -> Iterator[None]:
+def _signals_held() -> Iterator[None]:
     """Hold Ctrl-C (and SIGTERM, which the command line unwinds the same way) back during
     the block and deliver it just after.
 
@@ -278,7 +278,7 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple], workers: int | None = None,
     pool = ProcessPoolExecutor(max_workers=min(workers, n), mp_context=mp.get_context(method),
                                initializer=_worker_init, initargs=(os.getpid(),))
     try:
-        with _sigint_held():  # the workers are forked here, at the first submit
+        with _signals_held():  # the workers are forked here, at the first submit
             futures = [pool.submit(_pinned, fn, t) for t in tasks]
         out = []
         for f in futures:
