@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m spectramesh.demo
+	$(BIN)/python -m spectramesh.cli.demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from spectramesh.codec.parallel import child_env
+from spectramesh.runtime.parallel import child_env
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("SPECTRAMESH_DATA", ROOT.parent / "shared" / "data"))
@@ -45,7 +45,7 @@ CODEC_RUNS = [
 
 _CHILD = r"""
 import json, resource, sys, time
-from spectramesh.codec.parallel import die_with_parent
+from spectramesh.runtime.parallel import die_with_parent
 die_with_parent()  # never outlive the benchmark (kill -9 included)
 import numpy as np
 from spectramesh import codec, io, metrics
@@ -160,7 +160,7 @@ TOOL_VARIANTS = [
 
 _TOOL_CHILD = r"""
 import json, resource, sys, time, warnings
-from spectramesh.codec.parallel import die_with_parent
+from spectramesh.runtime.parallel import die_with_parent
 die_with_parent()  # never outlive the benchmark (kill -9 included)
 from spectramesh import codec, io, metrics
 path, params = sys.argv[1], json.loads(sys.argv[2])
@@ -220,7 +220,7 @@ RESULTS = ROOT / "docs" / "bench"
 
 _EIGEN_CHILD = r"""
 import json, sys
-from spectramesh.codec.parallel import die_with_parent
+from spectramesh.runtime.parallel import die_with_parent
 die_with_parent()
 import numpy as np
 from spectramesh.spectral.bench import compare
@@ -294,11 +294,11 @@ BIG_RUNS = [
 
 _BIG_MAKE = r"""
 import sys, time
-from spectramesh.codec.parallel import die_with_parent
+from spectramesh.runtime.parallel import die_with_parent
 die_with_parent()  # never outlive the benchmark
 import numpy as np
 from spectramesh import io
-from spectramesh.datasets import refine
+from spectramesh.samples.datasets import refine
 a = io.read(sys.argv[1])
 t0 = time.perf_counter()
 b = refine(a, int(sys.argv[2]), 1.0)
@@ -309,7 +309,7 @@ print("RESULT " + __import__("json").dumps({"refine_s": time.perf_counter() - t0
 
 _BIG_ENCODE = r"""
 import json, resource, sys, time
-from spectramesh.codec.parallel import die_with_parent
+from spectramesh.runtime.parallel import die_with_parent
 die_with_parent()  # never outlive the benchmark
 from spectramesh import codec, io
 anim = io.read(sys.argv[1])
@@ -323,7 +323,7 @@ t_enc, c_enc = time.perf_counter() - t0, cpu() - c0
 peak = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024.0
 open(sys.argv[2], "wb").write(data)
-from spectramesh.cli_codec import plan_text
+from spectramesh.cli.codec import plan_text
 gh = stats.get("ghost")
 print("RESULT " + json.dumps({"encode_s": t_enc, "encode_cpu_s": c_enc,
       "encode_peak_mb": peak, "bytes": len(data),
@@ -333,7 +333,7 @@ print("RESULT " + json.dumps({"encode_s": t_enc, "encode_cpu_s": c_enc,
 
 _BIG_DECODE = r"""
 import json, os, resource, sys, time
-from spectramesh.codec.parallel import die_with_parent
+from spectramesh.runtime.parallel import die_with_parent
 die_with_parent()  # never outlive the benchmark
 from spectramesh import codec, io
 from spectramesh.cli import evaluate
@@ -363,7 +363,7 @@ BASIS_RUNS = [("samba", "samba/samba.npz", 6, 600)]
 
 _BASIS_CHILD = r"""
 import json, os, sys, time
-from spectramesh.codec.parallel import die_with_parent
+from spectramesh.runtime.parallel import die_with_parent
 die_with_parent()  # never outlive the benchmark
 import numpy as np
 from spectramesh import codec, io
@@ -554,7 +554,8 @@ def run_dask() -> dict:
     import tempfile
 
     import spectramesh
-    from spectramesh import distributed, io
+    from spectramesh import io
+    from spectramesh.distributed import clips as distributed
 
     clips = [DATA / c for c in DASK_LIBRARY if (DATA / c).exists()]
     if not clips:
@@ -710,7 +711,7 @@ def main(argv=None) -> int:
                          "others (e.g. spectramesh_auto after a change of the encoder)")
     ap.add_argument("-o", "--output", type=Path, default=OUT)
     args = ap.parse_args(argv)
-    from spectramesh import __version__
+    from spectramesh._version import __version__
 
     run = set(args.sections)
     if "eigen" in run:
@@ -863,7 +864,7 @@ def main(argv=None) -> int:
             "",
             f"Run {big['when']}, spectramesh {big['version']}, on {big['machine']}.",
             "",
-            "Inputs made by `spectramesh.datasets.refine(horse_gallop, levels, 1.0)` (Loop "
+            "Inputs made by `spectramesh.samples.datasets.refine(horse_gallop, levels, 1.0)` (Loop "
             "subdivision plus detail carried in the triangles' frames). Encode and decode "
             "each run in a fresh process: times are wall clock (CPU seconds of the process "
             "and its workers in brackets: the load of other jobs inflates wall clock, CPU "

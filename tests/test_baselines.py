@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spectramesh import Animation, metrics, synthetic
+from spectramesh import Animation, metrics
 from spectramesh.baselines import CODECS, Codec, get_codec
 from spectramesh.errors import FormatError, InputError, UsageError
+from spectramesh.samples import synthetic
 
 #: (coarse, fine) settings of each codec for the round-trip tests
 SETTINGS = {

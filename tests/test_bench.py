@@ -12,12 +12,13 @@ import math
 import numpy as np
 import pytest
 
-from spectramesh import io, synthetic
+from spectramesh import io
 from spectramesh.baselines import CODECS
+from spectramesh.baselines.paper import paper_points, sequence_key
 from spectramesh.bench.bdrate import bd_rate, pareto_front
-from spectramesh.bench.paper import paper_points, sequence_key
 from spectramesh.bench.rd import COLUMNS, point_name, read_rows, run_rd
 from spectramesh.errors import InputError
+from spectramesh.samples import synthetic
 
 # --------------------------------------------------------------------------- BD-rate
 
@@ -185,7 +186,7 @@ def test_report_section(quick_run, tmp_path):
 
 
 def test_cli_register_adds_bench_rd():
-    from spectramesh.bench.cli import register
+    from spectramesh.cli.bench import register
 
     p = argparse.ArgumentParser()
     register(p.add_subparsers(dest="command"))
@@ -197,7 +198,7 @@ def test_cli_register_adds_bench_rd():
 
 
 def test_cli_rd_runs(tiny, tmp_path, capsys):
-    from spectramesh.bench.cli import register
+    from spectramesh.cli.bench import register
 
     p = argparse.ArgumentParser()
     register(p.add_subparsers(dest="command"))

@@ -22,8 +22,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spectramesh import io, metrics, synthetic
-from spectramesh.cli import main
+from spectramesh import io, metrics
+from spectramesh.cli.commands import main
+from spectramesh.samples import synthetic
 
 pytestmark = pytest.mark.blender
 

@@ -19,12 +19,13 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import io, synthetic
+from spectramesh import io
 from spectramesh.animation import Animation
 from spectramesh.blender import ADDON_MODULE, MIN_BLENDER, addon_sources, bl_info
 from spectramesh.blender.addon import files, runner
 from spectramesh.blender.addon.runner import CommandError
-from spectramesh.cli import main
+from spectramesh.cli.commands import main
+from spectramesh.samples import synthetic
 
 COMMAND = shutil.which("spectramesh", path=str(Path(sys.executable).parent))
 

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from conftest import shared_file
-from spectramesh import io, synthetic
+from spectramesh import io
 from spectramesh.animation import Animation
-from spectramesh.cli import main
+from spectramesh.cli.commands import main
+from spectramesh.samples import synthetic
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:

@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import io, metrics, synthetic
+from spectramesh import io, metrics
 from spectramesh.animation import Animation
-from spectramesh.cli import build_parser, main
-from spectramesh.cli_base import STDIO, output_plan
+from spectramesh.cli.base import STDIO, output_plan
+from spectramesh.cli.commands import build_parser, main
 from spectramesh.errors import UsageError
+from spectramesh.samples import synthetic
 
 ENCODE = ("--clusters", "2", "--bases", "20")  # small and fast
 

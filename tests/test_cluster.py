@@ -19,7 +19,7 @@ from spectramesh.cluster import (
 from spectramesh.cluster.keyframes import _dihedral_gradients, _dihedrals
 from spectramesh.errors import InputError
 from spectramesh.geometry.rigid import align_frames, rigid_alignment
-from spectramesh.synthetic import bend_animation, bumpy_sphere, grid
+from spectramesh.samples.synthetic import bend_animation, bumpy_sphere, grid
 
 
 def _groups(seed=0, n_per=(6, 9, 5), dim=30):

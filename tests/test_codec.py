@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import codec, metrics, synthetic
+from spectramesh import codec, metrics
 from spectramesh.animation import Animation
 from spectramesh.errors import FormatError
+from spectramesh.samples import synthetic
 
 FIXTURES = Path(__file__).parent / "fixtures"
 
@@ -309,7 +310,7 @@ def test_random_access_and_streaming_match_full_decode(bumpy):
 
 def test_decode_frames_cli(tmp_path, bumpy):
     from spectramesh import io
-    from spectramesh.cli import main
+    from spectramesh.cli.commands import main
 
     io.write(tmp_path / "a.npz", bumpy)
     assert main(["-q", "encode", str(tmp_path / "a.npz"), "-o", str(tmp_path / "a.smsh"),

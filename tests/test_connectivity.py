@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from conftest import shared_file
-from spectramesh import synthetic
 from spectramesh.bitstream.primitives import ByteWriter
 from spectramesh.coding import connectivity as conn
 from spectramesh.coding.connectivity import (
@@ -15,6 +14,7 @@ from spectramesh.coding.connectivity import (
     encode_connectivity,
 )
 from spectramesh.errors import FaceIndexError, FormatError, InputError
+from spectramesh.samples import synthetic
 
 
 def _shuffled(V, F, seed=0):

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from conftest import shared_file
-from spectramesh import synthetic
 from spectramesh.bitstream.primitives import ByteReader, ByteWriter
 from spectramesh.coding import conquest
 from spectramesh.coding.connectivity import (
@@ -20,6 +19,7 @@ from spectramesh.coding.connectivity import (
     encode_connectivity_any_order,
 )
 from spectramesh.errors import FaceIndexError, FormatError, InputError
+from spectramesh.samples import synthetic
 
 
 def _oriented_set(F) -> Counter:

@@ -12,10 +12,10 @@ from bisect import bisect_left, insort
 import numpy as np
 import pytest
 
-from spectramesh import synthetic
 from spectramesh.bitstream.primitives import ByteReader, ByteWriter
 from spectramesh.coding import conquest, entropy
 from spectramesh.coding.connectivity import decode_connectivity
+from spectramesh.samples import synthetic
 from test_connectivity_any_order import MESHES, _shuffled
 
 N_BANDS = 35

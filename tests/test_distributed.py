@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import distributed as sd
-from spectramesh import io, synthetic
+from spectramesh import io
 from spectramesh.bitstream import SectionTag
-from spectramesh.cli import main
+from spectramesh.cli.commands import main
 from spectramesh.codec import Decoder
+from spectramesh.distributed import clips as sd
 from spectramesh.errors import FormatError, UsageError
+from spectramesh.samples import synthetic
 
 SMALL = {"clusters": 2, "bases": 20}  # small and fast
 SMALL_ARGS = ("--clusters", "2", "--bases", "20")
@@ -242,11 +243,11 @@ def test_cli_local_cluster_started_and_stopped(long_clip, tmp_path, capsys):
 def test_cli_refusals(library, tmp_path):
     d, paths, _ = library
     with pytest.raises(UsageError, match="stdin"):
-        from spectramesh.cli import build_parser
-        from spectramesh.cli_distributed import run_distributed
+        from spectramesh.cli.commands import build_parser
+        from spectramesh.cli.distributed import run_distributed
 
         args = build_parser().parse_args(["encode", "-", "--scheduler", "local"])
-        from spectramesh.cli_base import output_plan
+        from spectramesh.cli.base import output_plan
 
         run_distributed(args, "encode", output_plan(["-"], None, lambda p: p))
     assert main(["decode", str(paths[0]), "--scheduler", "local", "--original",

@@ -22,11 +22,12 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import io, synthetic
+from spectramesh import io
 from spectramesh.animation import Animation
-from spectramesh.cli import main
+from spectramesh.cli.commands import main
 from spectramesh.errors import EnvironmentFault, InputError, UnreadableFileError
-from spectramesh.io import _atomic
+from spectramesh.runtime import files as _atomic
+from spectramesh.samples import synthetic
 
 LINUX_PROC = Path("/proc/self/stat").exists()
 needs_proc = pytest.mark.skipif(not LINUX_PROC, reason="lists processes through /proc (Linux)")
@@ -36,7 +37,7 @@ needs_proc = pytest.mark.skipif(not LINUX_PROC, reason="lists processes through 
 # SIGINT as in a terminal's foreground job: a test run from a background shell (``make
 # test &``) would pass SIGINT on ignored, and the CLI rightly keeps ignoring it.
 CLI_TWO_WORKERS = ("import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
-                   "import sys; import spectramesh.codec.parallel as p; "
+                   "import sys; import spectramesh.runtime.parallel as p; "
                    "p.default_workers = lambda n: min(2, n); "
                    "from spectramesh.cli import main; sys.exit(main(sys.argv[1:]))")
 
@@ -162,14 +163,14 @@ def test_sigint_during_encode_leaves_nothing(tmp_path, big_input, group):
 
 _ORPHAN = """
 import subprocess, sys, time
-from spectramesh.codec.parallel import child_env
+from spectramesh.runtime.parallel import child_env
 child = subprocess.Popen([sys.executable, "-c", {child!r}], env=child_env())
 open({pidfile!r}, "w").write(str(child.pid))
 time.sleep(120)
 """
 _CHILD = """
 import time
-from spectramesh.codec.parallel import die_with_parent
+from spectramesh.runtime.parallel import die_with_parent
 how = die_with_parent(use_prctl={prctl})
 open({howfile!r}, "w").write(how)
 time.sleep(120)
@@ -276,7 +277,7 @@ def test_kill_during_the_write_itself_leaves_nothing(tmp_path):
     target.parent.mkdir()
     code = textwrap.dedent(f"""
         import os, signal
-        from spectramesh.io._atomic import atomic_path
+        from spectramesh.runtime.files import atomic_path
         with atomic_path({str(target)!r}, unnamed=True) as tmp:
             with open(tmp, "wb") as fh:
                 fh.write(b"x" * 100000)
@@ -381,7 +382,7 @@ def test_missing_input_stays_bad_input(tmp_path, capsys):
 
 def test_unwrapped_oserror_is_not_an_internal_error(monkeypatch, capsys, small_input, tmp_path):
     """The CLI's last resort: an OSError that no reader or writer turned into our error."""
-    from spectramesh import cli
+    from spectramesh.cli import commands as cli
 
     def boom(args):
         raise OSError(errno.ENOSPC, "No space left on device", "/somewhere/file")
@@ -459,7 +460,7 @@ def test_full_disk(tmp_path, small_input):
     assert decoded.stat().st_size > 20 << 10  # does not fit in 16 KiB
     res = run_in_small_fs(tmp_path, 16, f"""
         run decode "$PY" -m spectramesh.cli --quiet decode {stream} -o "$MNT/out.npz"
-        run decode_named "$PY" -c "import sys, spectramesh.io._atomic as a; \\
+        run decode_named "$PY" -c "import sys, spectramesh.runtime.files as a; \\
 a._open_unnamed = lambda p: None; from spectramesh.cli import main; \\
 sys.exit(main(sys.argv[1:]))" --quiet decode {stream} -o "$MNT/out2.npz"
         printf keep > "$MNT/old.smsh"
@@ -503,7 +504,7 @@ def test_pickled_npz_is_refused_without_advice_to_unpickle(tmp_path):
         io.read(path)
     msg = str(info.value)
     assert "Python objects" in msg and "never unpickles" in msg
-    from spectramesh.fuzz_readers import UNSAFE_HINTS
+    from spectramesh.fuzz.readers import UNSAFE_HINTS
 
     assert not any(h in msg.lower() for h in UNSAFE_HINTS)
     # A pickle in a .npy file named .npz, and a plain pickle: not a zip archive at all.

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spectramesh.fuzz import (
+from spectramesh.fuzz.driver import (
     _SELFTEST,
     TARGETS,
     _Runner,
@@ -39,7 +39,7 @@ def seeds() -> list[bytes]:
 
 def _bounded(data: bytes, target: str = "smsh"):
     """check_case in this process with an interval timer as the time bound."""
-    from spectramesh.fuzz import CaseTimeout
+    from spectramesh.fuzz.driver import CaseTimeout
 
     def on_alarm(signum, frame):
         raise CaseTimeout()
@@ -78,7 +78,7 @@ def test_random_bytes_raise_only_format_errors(data):
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.binary(min_size=0, max_size=200))
 def test_random_bytes_behind_a_valid_header_raise_only_format_errors(data):
-    from spectramesh.fuzz import Parsed, Section
+    from spectramesh.fuzz.driver import Parsed, Section
 
     case = seal(Parsed(1, 0, 0, [Section(1, 1, data[:20]), Section(2, 1, data[20:])]))
     _assert_ok(_bounded(case), case)
@@ -191,7 +191,7 @@ def test_short_driver_run_of_every_reader(tmp_path):
 def test_reader_seeds_read_and_refusals_say_nothing_unsafe(tmp_path):
     """Every seed file reads; a pickled .npz and damaged files are refused with an
     InputError whose message suggests no unsafe loading."""
-    from spectramesh.fuzz_readers import ReaderWorkspace, check_reader, seed_files
+    from spectramesh.fuzz.readers import ReaderWorkspace, check_reader, seed_files
 
     ws = ReaderWorkspace()
     try:

@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import metrics, synthetic
+from spectramesh import metrics
 from spectramesh.animation import Animation
 from spectramesh.codec import ghost as ghost_mod
-from spectramesh.datasets import loop_subdivision, refine
 from spectramesh.errors import FormatError, UsageError
 from spectramesh.geometry.prolongation import closest_points_on_triangles, ghost_correspondence
 from spectramesh.geometry.simplify import collapse_record, decimation_from_record
+from spectramesh.samples import synthetic
+from spectramesh.samples.datasets import loop_subdivision, refine
 
 
 @pytest.fixture(scope="module")
@@ -221,7 +222,7 @@ def test_ghost_rate_control_meets_the_full_resolution_target(refined):
     kg = metrics.kg_error(refined.vertices, spectramesh.decode(data, workers=1).vertices)
     assert stats["target_met"] and kg <= 1.5
     assert abs(kg - stats["reached"]["kg"]) < 1e-9 * max(kg, 1)
-    from spectramesh.cli_codec import plan_text
+    from spectramesh.cli.codec import plan_text
 
     assert "ghost" in plan_text(stats)
 
@@ -295,7 +296,7 @@ def test_ghost_ritz_basis_is_canonical_and_close_to_the_exact_one(refined):
 @pytest.mark.parametrize("ext", ["pc2", "mdd"])
 def test_cli_decode_writes_point_caches_frame_by_frame(tmp_path, refined, stream, ext):
     from spectramesh import io
-    from spectramesh.cli import main
+    from spectramesh.cli.commands import main
 
     src = tmp_path / "s.smsh"
     src.write_bytes(stream)

@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import metrics, synthetic
+from spectramesh import metrics
 from spectramesh.animation import Animation
 from spectramesh.errors import InputError
+from spectramesh.samples import synthetic
 
 #: The usual error of these small tests (bases=40): RMS and largest vertex error in %
 #: of the bounding-box diagonal (the codec tests see 0.05-0.3 % here).
@@ -183,7 +184,7 @@ def test_separate_merged_vertices_keeps_the_grid():
     """Only vertices that would lose their stiffness move, by one grid step, and the
     key-frame grid (origin, step) is unchanged; nothing moves on an ordinary mesh."""
     from spectramesh.codec.components import _active, separate_merged_vertices
-    from spectramesh.coding.keyframes import _quantize, quantization_grid
+    from spectramesh.coding.keyframes import quantization_grid, quantize
 
     V, F = synthetic.bumpy_sphere(2)
     assert separate_merged_vertices(V[None], F, 11) is not None
@@ -195,7 +196,7 @@ def test_separate_merged_vertices_keeps_the_grid():
     origin, step = quantization_grid(W[None], 11)
     assert np.allclose(quantization_grid(out[None], 11)[0], origin)
     assert quantization_grid(out[None], 11)[1] == step
-    q_in, q_out = _quantize(W, origin, step, 11), _quantize(out, origin, step, 11)
+    q_in, q_out = quantize(W, origin, step, 11), quantize(out, origin, step, 11)
     moved = (q_in != q_out).any(axis=1)
     assert 0 < moved.sum() <= ring.size and np.abs(q_in - q_out).max() == 1
     assert set(np.flatnonzero(moved)) <= set(ring)
@@ -273,7 +274,7 @@ def mesh_file(tmp_path) -> Path:
 @pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt()])
 def test_exception_mid_encode_leaves_nothing(tmp_path, mesh_file, monkeypatch, exc):
     from spectramesh import codec
-    from spectramesh.cli import main
+    from spectramesh.cli.commands import main
 
     before = _digest(mesh_file)
 
@@ -295,7 +296,7 @@ def test_exception_mid_encode_leaves_nothing(tmp_path, mesh_file, monkeypatch, e
 def test_output_that_appears_during_the_encode_is_not_clobbered(tmp_path, mesh_file,
                                                                 monkeypatch):
     from spectramesh import codec
-    from spectramesh.cli import main
+    from spectramesh.cli.commands import main
 
     out = tmp_path / "out.smsh"
     real = codec.encode
@@ -337,7 +338,7 @@ def test_force_is_needed_to_overwrite(tmp_path, mesh_file):
 
 _ENCODE_SNIPPET = """
 import sys, numpy as np, spectramesh
-from spectramesh import synthetic
+from spectramesh.samples import synthetic
 V, F = synthetic.bumpy_sphere(2, seed=4)
 anim = synthetic.bend_animation(V, F, frames=8, seed=4)
 sys.stdout.buffer.write(spectramesh.encode(anim, clusters=2, bases=40,

@@ -16,12 +16,13 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import codec, metrics, synthetic
-from spectramesh.cli import main
+from spectramesh import codec, metrics
+from spectramesh.cli.commands import main
 from spectramesh.codec import ParsedStream
 from spectramesh.errors import InconsistentFramesError, OutputExistsError, UsageError
 from spectramesh.htmlreport import frame_bits, plan_frames, report, report_data
 from spectramesh.htmlreport.player import map_levels
+from spectramesh.samples import synthetic
 
 
 @pytest.fixture(scope="module")

@@ -13,10 +13,10 @@ import pytest
 
 import spectramesh.io as smio
 from conftest import shared_file
-from spectramesh import synthetic
 from spectramesh.animation import Animation
 from spectramesh.errors import InputError, UnreadableFileError
-from spectramesh.io.gltf import read_gltf, sample_path, write_gltf
+from spectramesh.io.gltf import read_gltf, write_gltf
+from spectramesh.samples import sample_path, synthetic
 
 # --------------------------------------------------------------------------- builders
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spectramesh import synthetic
 from spectramesh.animation import Animation
 from spectramesh.errors import OutputExistsError, UnreadableFileError
 from spectramesh.io import read, write
+from spectramesh.samples import synthetic
 
 
 @pytest.fixture

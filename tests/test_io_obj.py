@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from conftest import shared_file
-from spectramesh import synthetic
 from spectramesh.animation import Animation
 from spectramesh.errors import (
     EmptyAnimationError,
@@ -31,6 +30,7 @@ from spectramesh.io.obj import (
     write_obj_archive,
     write_obj_sequence,
 )
+from spectramesh.samples import synthetic
 
 
 @pytest.fixture

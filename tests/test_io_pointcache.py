@@ -7,7 +7,6 @@ import struct
 import numpy as np
 import pytest
 
-from spectramesh import synthetic
 from spectramesh.animation import Animation
 from spectramesh.errors import (
     InconsistentFramesError,
@@ -17,6 +16,7 @@ from spectramesh.errors import (
 )
 from spectramesh.io import read, write
 from spectramesh.io.pointcache import read_mdd, read_pc2, write_mdd, write_pc2
+from spectramesh.samples import synthetic
 
 
 @pytest.fixture

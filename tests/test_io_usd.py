@@ -5,14 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spectramesh import synthetic
 from spectramesh.animation import Animation
-from spectramesh.errors import (
-    InconsistentFramesError,
-    OutputExistsError,
-    UnreadableFileError,
-)
+from spectramesh.errors import InconsistentFramesError, OutputExistsError, UnreadableFileError
 from spectramesh.io import read, write
+from spectramesh.samples import synthetic
 
 pytest.importorskip("pxr")
 from pxr import Gf, Usd, UsdGeom, Vt  # noqa: E402

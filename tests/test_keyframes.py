@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from conftest import shared_file
-from spectramesh import synthetic
 from spectramesh.bitstream.primitives import ByteWriter
 from spectramesh.coding import entropy
 from spectramesh.coding.connectivity import decode_connectivity, encode_connectivity
@@ -21,6 +20,7 @@ from spectramesh.coding.keyframes import (
     write_keyframes,
 )
 from spectramesh.errors import FormatError, InputError, NonFiniteError
+from spectramesh.samples import synthetic
 from test_connectivity import MESHES, _shuffled
 
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from spectramesh import synthetic
 from spectramesh.errors import FaceIndexError, InputError, NonFiniteError
 from spectramesh.geometry import cotmatrix, massmatrix, vertex_areas
+from spectramesh.samples import synthetic
 
 
 def _noisy_sphere(s=2, seed=0):

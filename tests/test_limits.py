@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import synthetic
 from spectramesh.bitstream import SectionTag
 from spectramesh.codec import decoder as decoder_module
 from spectramesh.codec import stream_info
@@ -20,13 +19,14 @@ from spectramesh.codec.limits import (
     DecodeLimits,
     check_limits,
     decode_cost,
-    parse_size,
     resolve_limits,
 )
 from spectramesh.codec.params import ClusterInfo, StreamParams, read_params, write_clusters
 from spectramesh.codec.params import write_params as _write_params
 from spectramesh.errors import DecodeLimitError, UsageError
-from spectramesh.fuzz import parse_sections, seal
+from spectramesh.fuzz.driver import parse_sections, seal
+from spectramesh.runtime.sizes import parse_size
+from spectramesh.samples import synthetic
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import synthetic
 from spectramesh.bitstream import FORMAT_VERSION, SectionTag
 from spectramesh.codec import stream_info
 from spectramesh.codec.params import (
@@ -39,7 +38,8 @@ from spectramesh.errors import (
     TruncatedStreamError,
     UnsupportedVersionError,
 )
-from spectramesh.fuzz import Section, parse_sections, seal
+from spectramesh.fuzz.driver import Section, parse_sections, seal
+from spectramesh.samples import synthetic
 
 NEWER = FORMAT_VERSION[1] + 1  #: a minor version newer than this decoder's
 
@@ -539,7 +539,7 @@ def _float_field_cases(data: bytes, keyframes: bool = False):
     """Every section with every 8 bytes that read as a plausible float (a step, an origin,
     a frame rate, a time) replaced by an extreme value, CRCs re-sealed. KEYFRAMES only
     when ``keyframes``, else every other section."""
-    from spectramesh.fuzz import _float_offsets
+    from spectramesh.fuzz.driver import _float_offsets
 
     p = parse_sections(data)
     for i, sec in enumerate(p.sections):

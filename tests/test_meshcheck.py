@@ -1,4 +1,4 @@
-"""Tests of spectramesh.meshcheck.mesh_report on small meshes with known defects."""
+"""Tests of spectramesh.geometry.meshcheck.mesh_report on small meshes with known defects."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from spectramesh import synthetic
 from spectramesh.errors import FaceIndexError, InputError
-from spectramesh.meshcheck import mesh_report
+from spectramesh.geometry.meshcheck import mesh_report
+from spectramesh.samples import synthetic
 
 CLEAN = {
     "degenerate_faces": 0,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from spectramesh import Animation, synthetic
+from spectramesh import Animation
 from spectramesh.errors import InputError
 from spectramesh.metrics import (
     bbox_diagonal,
@@ -31,6 +31,7 @@ from spectramesh.metrics import (
     sted_parts,
     sted_per_frame,
 )
+from spectramesh.samples import synthetic
 
 
 @pytest.fixture(scope="module")

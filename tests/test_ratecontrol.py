@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import spectramesh
-from spectramesh import metrics, synthetic
+from spectramesh import metrics
 from spectramesh.animation import Animation
 from spectramesh.codec import stream_info
 from spectramesh.codec.params import EncodeParams
@@ -22,6 +22,7 @@ from spectramesh.coding.trajectory import (
     encode_block,
 )
 from spectramesh.errors import CorruptStreamError, FormatError, UsageError
+from spectramesh.samples import synthetic
 
 
 def _walker(frames: int = 48) -> Animation:
@@ -233,7 +234,7 @@ def test_block_damage_raises_format_errors_only():
 
 
 def test_tools_section_is_checked(walker):
-    from spectramesh.fuzz import parse_sections, seal
+    from spectramesh.fuzz.driver import parse_sections, seal
 
     data = spectramesh.encode(walker, tool="vertex", workers=1)
     p = parse_sections(data)

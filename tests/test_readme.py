@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from spectramesh.cli import build_parser, main
-from spectramesh.io.gltf import sample_path
+from spectramesh.cli.commands import build_parser, main
+from spectramesh.samples import sample_path
 
 ROOT = Path(__file__).resolve().parents[1]
 _SHELL = re.compile(r"[|<>;&$`]")
@@ -63,7 +63,7 @@ def test_readme_command_block_runs(tmp_path, monkeypatch, capsys):
     the README gives). Plain lines run in this process (same parser and code as the
     ``spectramesh`` script, without the start-up of one interpreter per line); lines
     with pipes or redirections run in bash with ``spectramesh`` on the PATH."""
-    sample = tmp_path / "src" / "spectramesh" / "data" / "Fox.glb"
+    sample = tmp_path / "src" / "spectramesh" / "samples" / "data" / "Fox.glb"
     sample.parent.mkdir(parents=True)
     sample.symlink_to(sample_path())
     bin_dir = tmp_path / "bin"

@@ -22,7 +22,7 @@ from spectramesh.geometry.rigid import (
     rigid_transform,
     rotation_to_quaternion,
 )
-from spectramesh.synthetic import bend_animation, bumpy_sphere
+from spectramesh.samples.synthetic import bend_animation, bumpy_sphere
 
 
 def _rotations(n, seed=0):

@@ -15,9 +15,9 @@ import scipy.linalg as sla
 from threadpoolctl import threadpool_limits
 
 from conftest import shared_file
-from spectramesh import synthetic
 from spectramesh.errors import UsageError
 from spectramesh.geometry import cotmatrix, massmatrix
+from spectramesh.samples import synthetic
 from spectramesh.spectral import SpectralBasis, manifold_harmonics, probe_vectors, slicing, solvers
 from spectramesh.spectral import basis as basis_mod
 from spectramesh.spectral.bench import compare, reference_eigsh
@@ -194,7 +194,7 @@ def test_bit_identical_across_thread_limits(threads, method):
 
 _SCRIPT = """
 import hashlib, numpy as np
-from spectramesh import synthetic
+from spectramesh.samples import synthetic
 from spectramesh.spectral import SpectralBasis
 V, F = synthetic.bumpy_sphere(3, seed=9)
 for method in ("arpack", "bands", "slices"):

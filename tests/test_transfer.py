@@ -10,15 +10,11 @@ from scipy.spatial.transform import Rotation
 
 from conftest import shared_file
 from spectramesh.errors import InputError
+from spectramesh.geometry.cholesky import SPDSolver
 from spectramesh.geometry.gradients import deformation_gradients, grad, triangle_frames
 from spectramesh.geometry.rigid import align_frames, rigid_alignment
-from spectramesh.synthetic import bend_animation, bumpy_sphere, icosphere
-from spectramesh.transfer import (
-    DeformationTransfer,
-    SPDSolver,
-    deformation_transfer,
-    reimpose_low_frequencies,
-)
+from spectramesh.samples.synthetic import bend_animation, bumpy_sphere, icosphere
+from spectramesh.transfer import DeformationTransfer, deformation_transfer, reimpose_low_frequencies
 
 
 def _basis(V, F, k):

@@ -13,7 +13,7 @@ It opens File > Import > spectramesh (.smsh) on the stream, shoots the file brow
 the import options, runs the import, shoots the imported animation with its Mesh Cache
 modifier, opens File > Export > spectramesh (.smsh) and shoots its options, runs the
 export and shoots the status bar while it runs (the last shot before it ends is kept).
-The stream of docs/blender.md: ``spectramesh encode src/spectramesh/data/Fox.glb
+The stream of docs/blender.md: ``spectramesh encode src/spectramesh/samples/data/Fox.glb
 --animation Survey --weld --clusters 4 -o /tmp/demo/fox.smsh``.
 """
 

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
+from ._version import __version__
 from .animation import Animation
 from .errors import FormatError, InputError, SpectrameshError
-
-__version__ = "0.1.0"
 
 
 def encode(animation, **params) -> bytes:

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 import spectramesh
-from spectramesh import synthetic
 from spectramesh.animation import Animation
 from spectramesh.codec.params import DecoderFlags
-from spectramesh.fuzz import seed_streams
+from spectramesh.fuzz.driver import seed_streams
+from spectramesh.samples import synthetic
 
 HERE = Path(__file__).parent / "corpus"
 

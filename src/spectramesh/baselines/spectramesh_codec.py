@@ -61,7 +61,7 @@ class Spectramesh(Codec):
         :data:`FULL_BUDGET_S`), then the cheapest others until there are two. Quick:
         1 cluster with 200 bases, J with 400, J with min(K, 600) at twice the step.
         """
-        from ..bench.paper import paper_points
+        from .paper import paper_points
 
         nf = animation.n_frames if animation is not None else 48
         nv = animation.n_vertices if animation is not None else 8431

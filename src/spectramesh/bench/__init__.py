@@ -4,7 +4,7 @@
 * :func:`spectramesh.bench.bdrate.bd_rate` — Bjøntegaard delta rate of two curves;
 * :func:`spectramesh.bench.plots.plot_sequence` — the KG / LR / STED charts;
 * :func:`spectramesh.bench.report.markdown_section` — the tables for docs/benchmarks.md;
-* :func:`spectramesh.bench.cli.register` — the ``spectramesh bench rd`` command.
+* :func:`spectramesh.cli.bench.register` — the ``spectramesh bench rd`` command.
 
 The submodules are imported on use (matplotlib only when plotting).
 """

@@ -103,7 +103,7 @@ def _run_job(job: dict) -> dict:
 
 
 def main() -> int:
-    from ..codec.parallel import die_with_parent
+    from ..runtime.parallel import die_with_parent
 
     die_with_parent()  # never outlive the benchmark that started this run
     job = json.loads(sys.stdin.read())

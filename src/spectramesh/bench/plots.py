@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..baselines.paper import NOTE, paper_points
 from .bdrate import pareto_front
-from .paper import NOTE, paper_points
 
 #: (column, axis label) of each chart
 CHARTS = {

@@ -27,6 +27,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .._version import __version__
 from ..baselines import CODECS, get_codec
 from ..errors import UsageError
 
@@ -100,12 +101,10 @@ def plan(inputs, *, quick: bool = False, codecs=None, keep_dir=None,
 
 
 def _worker_env() -> dict:
-    import spectramesh
-
-    from ..codec.parallel import child_env
+    from ..runtime.parallel import child_env
 
     env = child_env()  # the worker ends with this process (kill -9 included)
-    src = str(Path(spectramesh.__file__).resolve().parents[1])
+    src = str(Path(__file__).resolve().parents[2])  # the folder holding the package
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     return env
 
@@ -237,8 +236,6 @@ def machine_info() -> dict:
     """Return the CPU, core count, memory and the versions of the packages measured."""
     from importlib import metadata
 
-    import spectramesh
-
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -251,7 +248,7 @@ def machine_info() -> dict:
         mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
     except (ValueError, OSError, AttributeError):
         mem = float("nan")
-    versions = {"python": platform.python_version(), "spectramesh": spectramesh.__version__}
+    versions = {"python": platform.python_version(), "spectramesh": __version__}
     for pkg in ("numpy", "scipy", "DracoPy", "meshopt", "constriction", "cholespy"):
         try:
             versions[pkg] = metadata.version(pkg)

@@ -7,7 +7,7 @@ import math
 import os
 from pathlib import Path
 
-from .paper import NOTE, paper_points
+from ..baselines.paper import NOTE, paper_points
 from .rd import METRICS, read_rows
 
 _METRIC_TITLE = {"kg": "KG", "lr": "LR", "sted": "STED"}

@@ -47,7 +47,7 @@ def write_addon_zip(path: str | os.PathLike, *, force: bool = False) -> list[str
     OutputExistsError
         When ``path`` exists and ``force`` is false.
     """
-    from ..io._atomic import atomic_path
+    from ..runtime.files import atomic_path
 
     names = []
     with atomic_path(path, force=force) as tmp:

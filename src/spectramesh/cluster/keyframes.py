@@ -11,9 +11,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
+from ..geometry.cholesky import SPDSolver
 from ..geometry.gradients import _cross
 from ..geometry.rigid import apply_rigid, rigid_transform
-from ..transfer.cholesky import SPDSolver
 from .kmedoids import Clustering
 
 __all__ = ["EdgeTopology", "average_keyframe", "edge_topology", "keyframes",

@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
-from .decoder import ClusterState, Decoder, ParsedStream, decode, decode_frames, stream_info
+from .decoder import (
+    ClusterState,
+    Decoder,
+    ParsedStream,
+    decode,
+    decode_frames,
+    frame_selection,
+    stream_info,
+)
 from .encoder import encode
 from .limits import DecodeCost, DecodeLimits
 from .params import DecoderFlags, EncodeParams
 
 __all__ = ["ClusterState", "DecodeCost", "DecodeLimits", "Decoder", "DecoderFlags",
-           "EncodeParams", "ParsedStream", "decode", "decode_frames", "encode", "stream_info"]
+           "EncodeParams", "ParsedStream", "decode", "decode_frames", "encode", "frame_selection",
+           "stream_info"]

@@ -32,7 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from ..coding.keyframes import MAX_BITS, _quantize, dequantize, quantization_grid
+from ..coding.keyframes import MAX_BITS, dequantize, quantization_grid, quantize
 from ..geometry.laplacian import cotmatrix
 
 __all__ = ["band_steps", "keyframe_bits", "null_band", "separate_merged_vertices"]
@@ -166,7 +166,7 @@ def separate_merged_vertices(keys: np.ndarray, F: np.ndarray, bits: int) -> np.n
     out, ring, faces_of = None, None, None
     for j in range(keys.shape[0]):
         K = keys[j]
-        q0 = _quantize(K, origin, step, bits)
+        q0 = quantize(K, origin, step, bits)
         want = _active(K, F)
         lost = want & ~_active(dequantize(q0, origin, step), F)
         if not lost.any():

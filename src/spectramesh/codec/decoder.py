@@ -13,21 +13,15 @@ from ..coding.coefficients import decode_cluster_coefficients
 from ..coding.connectivity import decode_connectivity
 from ..coding.keyframes import coding_order, decode_keyframes
 from ..coding.trajectory import BlockShape, SpatialCoder, block_header, decode_block
-from ..errors import (
-    CorruptStreamError,
-    DecodeLimitError,
-    FormatError,
-    SpectrameshError,
-    UsageError,
-)
+from ..errors import CorruptStreamError, DecodeLimitError, FormatError, SpectrameshError, UsageError
 from ..geometry.rigid import apply_rigid, decode_motion
+from ..runtime.parallel import default_workers, progress_bar, run_tasks
 from ..spectral import SpectralBasis
 from ..transfer import DeformationTransfer
 from .ghost import decode_ghost, decode_ghost_frames, ghost_stream_info, is_ghost_stream
 from .isolated import isolated_vertices, read_isolated
 from .limits import DecodeLimits, check_limits, decode_cost, resolve_limits
 from .metadata import read_metadata
-from .parallel import default_workers, progress_bar, run_tasks
 from .params import (
     ClusterInfo,
     ClusterTool,
@@ -325,7 +319,7 @@ def _guard(fn, *args, where=("stream", None)):
                                  offset=where[1]) from exc
 
 
-def _frame_selection(frames, n_frames: int) -> np.ndarray:
+def frame_selection(frames, n_frames: int) -> np.ndarray:
     """Frame indices ``(n,) int64`` from None, a slice, a range or a sequence."""
     if frames is None:
         return np.arange(n_frames, dtype=np.int64)
@@ -355,7 +349,7 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
         decoded, and only these frames of them). Default: all.
     progress : bool or callable
         Show a progress bar over the clusters (see
-        :func:`~spectramesh.codec.parallel.progress_bar`).
+        :func:`~spectramesh.runtime.parallel.progress_bar`).
     workers : int, optional
         Processes for the per-cluster work (default: the usable cores, fewer when
         ``max_memory`` needs it); the result is the same whatever the count.
@@ -389,7 +383,7 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
                             limits=lim)
     stream = _guard(ParsedStream, data)
     p = stream.params
-    sel = _frame_selection(frames, p.n_frames)
+    sel = frame_selection(frames, p.n_frames)
     n_jobs = len(np.unique(stream.labels[sel])) if sel.size else 1
     cost = check_limits(stream, lim, sel, default_workers(n_jobs) if workers is None
                         else max(1, int(workers)))
@@ -465,7 +459,7 @@ def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
         return
     stream = _guard(ParsedStream, data)
     p = stream.params
-    sel = _frame_selection(frames, p.n_frames)
+    sel = frame_selection(frames, p.n_frames)
     max_states = max(1, int(max_states))
     check_limits(stream, lim, sel, max_states, streaming=True)  # max_states held at once
     dec = _guard(Decoder, stream)

@@ -21,13 +21,13 @@ from ..coding.keyframes import Traversal, coding_order, encode_keyframes
 from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
 from ..errors import InputError
 from ..geometry.rigid import align_frames, encode_motion, rigid_alignment
+from ..runtime.parallel import progress_bar, run_tasks
 from ..spectral import EigenSolverError, SpectralBasis
 from ..transfer import DeformationTransfer
 from .components import band_steps, keyframe_bits, separate_merged_vertices
 from .ghost import encode_ghost, ghost_target
 from .isolated import isolated_vertices, write_isolated
 from .metadata import write_metadata
-from .parallel import progress_bar, run_tasks
 from .params import (
     DEFAULT_COEF_STEP,
     DEFAULT_KEYFRAME_BITS,
@@ -409,7 +409,7 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
         components, non-manifold edges, unreferenced vertices) is accepted.
     progress : bool or callable
         Show a progress bar over the clusters (see
-        :func:`~spectramesh.codec.parallel.progress_bar`).
+        :func:`~spectramesh.runtime.parallel.progress_bar`).
     stats : dict, optional
         Filled with what the encoder chose (the plan, clusters, bases, bytes, times and,
         with rate control, the target and the quality reached).

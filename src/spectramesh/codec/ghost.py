@@ -51,8 +51,8 @@ from ..coding.keyframes import decode_keyframes, dequantize, encode_keyframes, q
 from ..errors import CorruptStreamError, FormatError, UsageError
 from ..geometry.prolongation import ghost_correspondence
 from ..geometry.simplify import qem_decimation
+from ..runtime.parallel import run_tasks
 from ..transfer.detail import DetailTransfer
-from .parallel import run_tasks
 from .params import (
     MAX_CLUSTERS,
     MAX_ELEMENTS_PER_BYTE,
@@ -383,12 +383,12 @@ def decode_ghost(data, *, frames=None, progress=False, workers: int | None = Non
     """Decode a ghost stream (see :func:`spectramesh.codec.decode`; ``limits``: a
     :class:`~spectramesh.codec.limits.DecodeLimits`, for the full mesh and the inner
     stream)."""
-    from .decoder import _frame_selection, decode
+    from .decoder import decode, frame_selection
     from .limits import check_ghost_limits
 
     dec = _guard(GhostDecoder, data)
     p, g = dec.params, dec.ghost
-    sel = _frame_selection(frames, p.n_frames)
+    sel = frame_selection(frames, p.n_frames)
     if sel.size == 0:
         raise UsageError("no frame selected")
     want = np.unique(sel)
@@ -450,12 +450,12 @@ def decode_ghost_frames(data, frames=None, *, max_states: int = 1, limits=None
     """Yield decoded frames of a ghost stream one at a time (see
     :func:`spectramesh.codec.decode_frames`): memory holds ``max_states`` detail
     transfers and the inner decoder's states, not the animation."""
-    from .decoder import _frame_selection, decode, decode_frames
+    from .decoder import decode, decode_frames, frame_selection
     from .limits import check_ghost_limits
 
     dec = _guard(GhostDecoder, data)
     p, g = dec.params, dec.ghost
-    sel = _frame_selection(frames, p.n_frames)
+    sel = frame_selection(frames, p.n_frames)
     states: OrderedDict[int, DetailTransfer] = OrderedDict()
     max_states = max(1, int(max_states))
     check_ghost_limits(p.n_vertices, min(int(sel.size), 1), limits, transfers=max_states)
@@ -868,17 +868,17 @@ def _background(fn, *args, workers: int | None = None):
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from .parallel import _RUNNER, _signals_held, _worker_init, default_workers
+    from ..runtime.parallel import current_runner, default_workers, signals_held, worker_init
 
     # inline: one worker asked for, a task runner in charge (Dask), or no safe fork
-    if workers == 1 or _RUNNER.get() is not None or default_workers(2) < 2 \
+    if workers == 1 or current_runner() is not None or default_workers(2) < 2 \
             or "fork" not in mp.get_all_start_methods() or os.name != "posix":
         return None, (fn, args)
     # like run_tasks' workers: it ends with this process, and Ctrl-C is this one's
     pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"),
-                               initializer=_worker_init, initargs=(os.getpid(),))
+                               initializer=worker_init, initargs=(os.getpid(),))
     try:
-        with _signals_held():
+        with signals_held():
             return pool, pool.submit(fn, *args)
     except BaseException:
         _abort(pool)

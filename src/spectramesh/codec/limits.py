@@ -33,15 +33,15 @@ processes add up, and the decoder uses fewer workers rather than exceed ``max_me
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..errors import DecodeLimitError, UsageError
+from ..runtime.sizes import parse_size
 
 __all__ = ["DecodeCost", "DecodeLimits", "check_ghost_limits", "check_limits", "decode_cost",
-           "ghost_memory", "parse_size", "resolve_limits"]
+           "ghost_memory", "resolve_limits"]
 
 #: Default ``max_vertices``.
 DEFAULT_MAX_VERTICES = 1 << 22
@@ -54,34 +54,6 @@ _PER_VK = 24  # a cluster's basis and its projection, per vertex and basis vecto
 _PER_V = 6144  # per vertex: faces, Laplacian, mass, solver work, Cholesky factor
 _PER_NV = 176  # per decoded vertex-frame inside a cluster (reconstruction, transfer)
 _PER_FV = 48  # per decoded vertex-frame gathered (the output and its pieces)
-
-_SIZE = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*([kmgt]?)(i?b?)\s*$", re.IGNORECASE)
-
-
-def parse_size(text: str | int | float) -> int:
-    """Return the bytes of a size: ``2G``, ``512M``, ``1.5g``, ``64K``, ``100000``.
-
-    Suffixes are binary (K = 1024), case-insensitive, with an optional ``B`` or ``iB``.
-
-    Raises
-    ------
-    UsageError
-        For anything else (a negative size, an unknown suffix).
-    """
-    if isinstance(text, (int, np.integer)) and not isinstance(text, bool):
-        if text < 0:
-            raise UsageError(f"a size must be >= 0, got {text}")
-        return int(text)
-    if isinstance(text, float):
-        if not (np.isfinite(text) and text >= 0):
-            raise UsageError(f"a size must be >= 0, got {text}")
-        return int(text)
-    m = _SIZE.match(str(text))
-    if not m or (m.group(3) and m.group(3).lower() == "i"):
-        raise UsageError(f"not a size: {text!r} (use e.g. 2G, 512M, 64K or bytes)")
-    scale = 1 << (10 * " kmgt".index(m.group(2).lower() or " "))
-    return int(float(m.group(1)) * scale)
-
 
 @dataclass(frozen=True)
 class DecodeLimits:

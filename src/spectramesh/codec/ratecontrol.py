@@ -39,6 +39,7 @@ from ..coding.coefficients import encode_cluster_coefficients
 from ..coding.keyframes import encode_keyframes
 from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
 from ..errors import InputError
+from ..runtime.parallel import run_tasks
 from ..transfer import DeformationTransfer
 from . import components
 from .encoder import (
@@ -51,7 +52,6 @@ from .encoder import (
     spectral_scale,
     surface_area,
 )
-from .parallel import run_tasks
 from .params import (
     DEFAULT_TARGET_KG,
     TOOL_NAMES,

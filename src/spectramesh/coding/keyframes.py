@@ -51,6 +51,7 @@ __all__ = [
     "legacy_coding_order",
     "encode_keyframes",
     "quantization_grid",
+    "quantize",
     "read_keyframes",
     "write_keyframes",
 ]
@@ -408,7 +409,9 @@ def dequantize(q: np.ndarray, origin: np.ndarray, step: float) -> np.ndarray:
     return q.astype(np.float64) * np.float64(step) + np.asarray(origin, dtype=np.float64)
 
 
-def _quantize(keys: np.ndarray, origin: np.ndarray, step: float, bits: int) -> np.ndarray:
+def quantize(keys: np.ndarray, origin: np.ndarray, step: float, bits: int) -> np.ndarray:
+    """Grid indices ``(..., 3) int64`` of ``keys`` on the grid ``origin + step * q``, clipped
+    to ``[0, 2^bits)``; :func:`dequantize` is its inverse on the grid."""
     q = np.rint((keys - origin) / step).astype(np.int64)
     return np.clip(q, 0, (1 << bits) - 1)
 
@@ -464,7 +467,7 @@ def write_keyframes(writer: ByteWriter, keys, F, *, bits: int = DEFAULT_BITS,
     bits = int(bits)
     J, n, _ = keys.shape
     origin, step = quantization_grid(keys, bits)
-    q = _quantize(keys, origin, step, bits)
+    q = quantize(keys, origin, step, bits)
     tr = coding_order(F, n)
     order = tr.order
     writer.u8(METHOD_TAG | METHOD_GREEDY).u8(bits).varint(J)

@@ -93,7 +93,7 @@ def report(original, stream, output, *, decoded: Animation | None = None,
         For bad options, an existing output without ``force``, or a budget too small.
     """
     from .. import io
-    from ..io._atomic import atomic_path
+    from ..runtime.files import atomic_path
 
     sources = {}
     if not isinstance(original, Animation):

@@ -14,7 +14,7 @@ from importlib import resources
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from ..errors import UsageError
 from . import plots
 from .data import ReportData

@@ -24,13 +24,8 @@ import os
 from pathlib import Path
 
 from ..animation import Animation
-from ..errors import (
-    InputError,
-    UnreadableFileError,
-    UnsupportedFormatError,
-    fault_from_oserror,
-)
-from ._atomic import atomic_path
+from ..errors import InputError, UnreadableFileError, UnsupportedFormatError, fault_from_oserror
+from ..runtime.files import atomic_path
 
 # format name -> (module, reader, writer, output is a folder, writer takes any path: it
 # opens it and writes bytes, choosing the encoding by ``file_name=`` rather than the path, so

@@ -27,7 +27,7 @@ def _address_space() -> int:
 
 
 def main(argv: list[str]) -> int:
-    from ..codec.parallel import die_with_parent
+    from ..runtime.parallel import die_with_parent
 
     die_with_parent()
     import numpy as np

@@ -34,7 +34,6 @@ from __future__ import annotations
 import base64
 import binascii
 import errno
-import importlib.resources
 import json
 import math
 import struct
@@ -76,20 +75,6 @@ _MAX_ZERO_ACCESSOR = 1 << 28  # elements of an accessor without a bufferView
 # The writer stores morph weights densely up to this many values, sparse above.
 _DENSE_WEIGHTS_MAX = 1 << 20
 _MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP"}
-
-
-def sample_path() -> Path:
-    """Return the path of the bundled sample, the Khronos *Fox* (``Fox.glb``).
-
-    Three clips (``Survey``, ``Walk``, ``Run``), 24 joints, 1728 authored vertices
-    (576 triangles, a triangle soup; 290 vertices with ``weld=True``). Attribution and
-    licences: ``spectramesh/data/ATTRIBUTION.md``.
-    """
-    ref = importlib.resources.files("spectramesh").joinpath("data", "Fox.glb")
-    path = Path(str(ref))
-    if not path.is_file():
-        raise UnreadableFileError(f"the bundled sample is missing ({path})")
-    return path
 
 
 # =========================================================================== reading
@@ -1061,7 +1046,7 @@ def write_gltf(path, animation: Animation, *, file_name: str | None = None,
         channels.append(pygltflib.AnimationChannel(
             sampler=0, target=pygltflib.AnimationChannelTarget(node=0, path="weights")))
 
-    from .. import __version__
+    from .._version import __version__
 
     name = animation.name or "animation"
     g = pygltflib.GLTF2(
@@ -1093,7 +1078,7 @@ def write_gltf(path, animation: Animation, *, file_name: str | None = None,
         Path(path).write_bytes(b"".join(g.save_to_bytes()))
 
 
-__all__ = ["read_gltf", "write_gltf", "sample_path"]
+__all__ = ["read_gltf", "write_gltf"]
 
 
 def _short(uri: str) -> str:

@@ -190,7 +190,7 @@ def _faces_for(path: Path, n_points: int, mesh, faces) -> np.ndarray:
                     f"same vertices, e.g. .obj or .npz) or faces= (no {companion.name} beside "
                     "it)")
             mesh = companion
-        from . import read  # late: the dispatcher imports this module
+        from . import read
 
         base = read(mesh)
         faces, source, n_mesh = base.faces, str(mesh), base.n_vertices
@@ -307,7 +307,7 @@ class CacheWriter:
             raise InconsistentFramesError(f"{self.left} declared frames were not written")
 
 
-# The temporary name spectramesh.io._atomic gives a file: ".<stem>.<random>.tmp<suffixes>".
+# The temporary name spectramesh.runtime.files gives a file: ".<stem>.<random>.tmp<suffixes>".
 _ATOMIC_TMP = re.compile(r"^\.(?P<stem>.+)\.[A-Za-z0-9_]+\.tmp(?:\.[^.]+){1,2}$")
 
 
@@ -319,7 +319,7 @@ def _write_cache(path, header: bytes, X: np.ndarray, animation: Animation, write
             # Name the mesh after the final output, not the temporary file being written.
             m = _ATOMIC_TMP.match(path.name)
             mesh_path = path.with_name((m["stem"] if m else path.stem) + ".obj")
-        from . import write  # late: the dispatcher imports this module
+        from . import write
 
         existed = Path(mesh_path).exists()
         write(mesh_path, Animation(animation.vertices[:1], animation.faces), force=force)

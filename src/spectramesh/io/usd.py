@@ -97,7 +97,7 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
             except OSError:
                 size = 0
             memory_limit = USD_MEMORY_BASE + USD_MEMORY_PER_BYTE * size
-        from ..codec.limits import parse_size
+        from ..runtime.sizes import parse_size
 
         return _read_isolated(path, prim, world, fps, parse_size(memory_limit))
     return read_here(path, prim, world, fps)
@@ -128,7 +128,7 @@ def _read_isolated(path: Path, prim, world: bool, fps, memory: int) -> Animation
     import sys
 
     from .. import errors
-    from ..codec.parallel import child_env
+    from ..runtime.parallel import child_env
 
     args = json.dumps({"path": str(path), "prim": prim, "world": bool(world), "fps": fps,
                        "memory": int(memory)})

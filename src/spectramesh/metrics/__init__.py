@@ -24,14 +24,7 @@ from .lr import (
     lr_per_vertex,
     lr_rel,
 )
-from .pointwise import (
-    bbox_diagonal,
-    bpvf,
-    max_bbox,
-    per_frame_error,
-    per_vertex_error,
-    rms_bbox,
-)
+from .pointwise import bbox_diagonal, bpvf, max_bbox, per_frame_error, per_vertex_error, rms_bbox
 from .sted import StedFrames, StedParts, sted, sted_frames, sted_parts, sted_per_frame
 
 __all__ = [

@@ -36,9 +36,9 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import InputError
+from ..geometry.cholesky import SPDSolver
 from ..geometry.gradients import _normal_columns, _source_inverses, grad
 from ..geometry.laplacian import COT_EPS
-from .cholesky import SPDSolver
 
 __all__ = ["DeformationTransfer", "deformation_transfer", "reimpose_low_frequencies"]
 

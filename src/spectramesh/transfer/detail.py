@@ -30,10 +30,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
+from ..geometry.cholesky import SPDSolver
 from ..geometry.gradients import _source_inverses, grad, triangle_frames
 from ..geometry.laplacian import COT_EPS
 from ..geometry.prolongation import Correspondence
-from .cholesky import SPDSolver
 
 __all__ = ["MIN_QUALITY", "PRIOR", "DetailTransfer"]
 

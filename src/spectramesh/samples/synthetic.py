@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .animation import Animation
+from ..animation import Animation
 
 
 def icosphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:

@@ -80,9 +80,9 @@ def seed_files() -> dict[str, list[bytes]]:
     PC2 and MDD seeds are of the mesh :func:`companion_mesh` gives, so that the fuzz
     worker reads them with that mesh's faces.
     """
-    from . import io, synthetic
-    from .animation import Animation
-    from .io.gltf import sample_path
+    from .. import io
+    from ..animation import Animation
+    from ..samples import sample_path, synthetic
 
     V, F = synthetic.icosphere(1)
     anims = [synthetic.bend_animation(V, F, frames=4)]
@@ -114,7 +114,7 @@ def seed_files() -> dict[str, list[bytes]]:
 
 def companion_mesh() -> bytes:
     """The OBJ whose faces the PC2 and MDD cases are read with."""
-    from . import synthetic
+    from ..samples import synthetic
 
     V, F = synthetic.icosphere(1)
     lines = [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in V]
@@ -275,7 +275,7 @@ def _mutate_npz(b: bytes, rng: np.random.Generator) -> bytes:
     elif op == 3:
         name = name.replace("vertices", "faces") if "vertices" in name else "vertices.npy"
     else:  # damage the member's bytes; the zip's CRC is recomputed below
-        from .fuzz import _mutate_payload
+        from .driver import _mutate_payload
 
         data = _mutate_payload(data, rng, [])
     if data is not None:
@@ -342,7 +342,7 @@ def mutate_file(data: bytes, target: str, rng: np.random.Generator,
                 donors: list[bytes]) -> tuple[bytes, str]:
     """Return a damaged copy of a ``target`` file and the strategy that made it
     (``"format"``: format-aware, ``"bytes"``: the stream fuzzer's byte changes)."""
-    from .fuzz import _mutate_payload
+    from .driver import _mutate_payload
 
     out = data
     for _ in range(int(rng.choice([1, 1, 2, 3]))):
@@ -397,7 +397,7 @@ def _nothing():
 def _usd_memory_cap(size: int):
     """The isolated USD reader's memory allowance, here in the worker: the address space
     now plus what spectramesh.io.usd grants beyond usd-core's own import, for one read."""
-    from .io.usd import USD_MEMORY_PER_BYTE
+    from ..io.usd import USD_MEMORY_PER_BYTE
 
     try:
         import resource
@@ -422,8 +422,8 @@ def check_reader(data: bytes, target: str, ws: ReaderWorkspace):
     """Read ``data`` as a ``target`` file as the contract demands; return
     ``(outcome, signature, deep)``, outcome ``"ok"``, an InputError subclass's name, or
     ``"FAIL"`` (raised as an AssertionError with the reason, for the caller to record)."""
-    from . import io
-    from .errors import EnvironmentFault, InputError
+    from .. import io
+    from ..errors import EnvironmentFault, InputError
 
     path = ws.path(target)
     path.write_bytes(data)
@@ -450,7 +450,7 @@ def check_reader(data: bytes, target: str, ws: ReaderWorkspace):
         if not msg.strip():
             raise AssertionError(f"{type(exc).__name__} without a message") from exc
         msg = msg.replace(str(path), "<file>").replace(str(ws.dir), "<dir>")
-        from .fuzz import _NUMBERS
+        from .driver import _NUMBERS
 
         sig = f"{type(exc).__name__}|{target}|{_NUMBERS.sub('#', msg)[:120]}"
         first = any(s in low for s in ("not a", "no such", "magic", "truncated", "not utf"))

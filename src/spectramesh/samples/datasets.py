@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .animation import Animation
-from .errors import UsageError
+from ..animation import Animation
+from ..errors import UsageError
 
 __all__ = ["loop_subdivision", "refine"]
 

@@ -29,13 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import (
-    EnvironmentFault,
-    InputError,
-    OutputExistsError,
-    SpectrameshError,
-    UsageError,
-)
+from ..errors import EnvironmentFault, InputError, OutputExistsError, SpectrameshError, UsageError
 
 #: ``-`` names stdin (as an input) or stdout (as ``-o``).
 STDIO = "-"
@@ -402,7 +396,7 @@ def refuse_existing(path: str, force: bool, *, directory: bool = False) -> None:
         return
     if not force and Path(path).exists():
         raise OutputExistsError(f"{path} exists; use --force (-f) to overwrite it")
-    from .io._atomic import check_output
+    from ..runtime.files import check_output
 
     check_output(path, force=force, directory=directory)
 
@@ -421,7 +415,7 @@ def check_pipe_format(fmt: str, what: str) -> str:
 
 def read_input_bytes(path: str) -> bytes:
     """Return the bytes of a file, or of stdin for ``-`` (refused when it is a terminal)."""
-    from .errors import UnreadableFileError
+    from ..errors import UnreadableFileError
 
     if path == STDIO:
         stdin = sys.stdin
@@ -436,7 +430,7 @@ def read_input_bytes(path: str) -> bytes:
     except IsADirectoryError:
         raise UnreadableFileError(f"{path}: is a folder") from None
     except OSError as exc:  # permission denied, an I/O error, a file that vanished
-        from .errors import fault_from_oserror
+        from ..errors import fault_from_oserror
 
         raise fault_from_oserror(path, exc, "read") from None
 
@@ -466,7 +460,7 @@ def read_animation(path: str, fmt: str | None, **options):
     """
     import tempfile
 
-    from . import io
+    from .. import io
 
     if path == STDIO:
         data = read_input_bytes(STDIO)
@@ -489,7 +483,7 @@ def write_animation(path: str, animation, fmt: str | None, *, force: bool) -> in
     bytes written."""
     import tempfile
 
-    from . import io
+    from .. import io
 
     if path == STDIO:
         with tempfile.TemporaryDirectory(prefix="spectramesh-stdout-") as tmp:

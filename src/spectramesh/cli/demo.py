@@ -18,13 +18,13 @@ import numpy as np
 
 
 def main(argv: list[str] | None = None) -> int:
-    from . import io
-    from .cli import evaluate
-    from .htmlreport import report
-    from .io._atomic import atomic_path
-    from .io.gltf import sample_path
+    from .. import io
+    from ..htmlreport import report
+    from ..runtime.files import atomic_path
+    from ..samples import sample_path
+    from .commands import evaluate
 
-    parser = argparse.ArgumentParser(prog="python -m spectramesh.demo")
+    parser = argparse.ArgumentParser(prog="python -m spectramesh.cli.demo")
     parser.add_argument("out", nargs="?", default="build/demo",
                         help="folder for the stream and the report (default build/demo)")
     out_dir = Path(parser.parse_args(argv).out)
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {name:16s} {size:9d} bytes  max |diff| {err:.2e}  "
                   f"faces {'identical' if same_faces else 'DIFFERENT'}  {dt:.2f} s")
 
-        from . import codec
+        from .. import codec
 
         t0 = time.perf_counter()
         data = codec.encode(anim)

@@ -2,7 +2,7 @@
 ``--resume``, and the table at the end of a run.
 
 The records (``--json``), summary lines and exit codes are those of a local run
-(:func:`spectramesh.cli_base.run_each`), with the worker that ran each clip added; the
+(:func:`spectramesh.cli.base.run_each`), with the worker that ran each clip added; the
 work itself is :func:`spectramesh.distributed.run_clips`.
 """
 
@@ -11,7 +11,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .cli_base import (
+from ..errors import UsageError
+from .base import (
     STDIO,
     Job,
     Result,
@@ -22,7 +23,6 @@ from .cli_base import (
     read_options,
     say,
 )
-from .errors import UsageError
 
 
 def add_distributed_options(parser) -> None:
@@ -45,7 +45,7 @@ def resumed(args, job: Job, command: str) -> tuple[Result | None, bool]:
     """For a local run: ``(Result, force)``. The Result (a skipped input) when ``--resume``
     finds the output finished; ``force`` True when an existing output that does not
     verify is to be replaced."""
-    from .distributed import finished, verify_animation, verify_stream
+    from ..distributed.clips import finished, verify_animation, verify_stream
 
     force = bool(args.force)
     out = job.output
@@ -78,7 +78,7 @@ def _error_line(error: str, error_type: str, code: int, internal: bool, where: s
 
 def _result_of(command: str, job: Job, r, params: dict | None) -> Result:
     """The record and summary line of a finished clip, as a local run writes them."""
-    from .cli_codec import decode_result, encode_result
+    from .codec import decode_result, encode_result
 
     d = r.detail
     if command == "encode":
@@ -102,7 +102,7 @@ def _result_of(command: str, job: Job, r, params: dict | None) -> Result:
 def _decode_limits(args) -> dict:
     """The decoder limits the command line asked for (``decode --max-vertices``,
     ``--max-memory``, ``--no-limits``), as keywords of :func:`spectramesh.decode`."""
-    from .codec.limits import DecodeLimits
+    from ..codec.limits import DecodeLimits
 
     return {"limits": DecodeLimits.unlimited() if getattr(args, "no_limits", False) else None,
             "max_vertices": getattr(args, "max_vertices", None),
@@ -115,9 +115,9 @@ def run_distributed(args, command: str, jobs: list[Job], *, params: dict | None 
 
     Each clip is reported as it finishes (in input order), a failed one with its error
     while the others go on; a table closes the run. Returns the exit code of
-    :func:`~spectramesh.cli_base.run_each`: 0, or the highest code of the failed inputs.
+    :func:`~spectramesh.cli.base.run_each`: 0, or the highest code of the failed inputs.
     """
-    from .distributed import connect, run_clips, summary_table
+    from ..distributed.clips import connect, run_clips, summary_table
 
     if any(j.input == STDIO or j.output == STDIO for j in jobs):
         raise UsageError("--scheduler: stdin and stdout ('-') cannot go to workers; name "

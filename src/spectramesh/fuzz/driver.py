@@ -391,7 +391,7 @@ _WORKSPACE = None
 def _reader_workspace():
     global _WORKSPACE
     if _WORKSPACE is None:
-        from spectramesh.fuzz_readers import ReaderWorkspace
+        from .readers import ReaderWorkspace
 
         _WORKSPACE = ReaderWorkspace()
     return _WORKSPACE
@@ -404,14 +404,15 @@ def check_case(data: bytes, target: str = "smsh") -> CaseResult:
     vertices and faces within the vertex count, ``stream_info`` must agree (return or
     raise a FormatError), and only FormatErrors may escape (the decoder's limits are
     half the worker's memory bound). Another target (a key of
-    :data:`spectramesh.fuzz_readers.READER_TARGETS`): read ``data`` as such a file (see
-    :func:`spectramesh.fuzz_readers.check_reader`). Anything else, including a
+    :data:`spectramesh.fuzz.readers.READER_TARGETS`): read ``data`` as such a file (see
+    :func:`spectramesh.fuzz.readers.check_reader`). Anything else, including a
     :class:`MemoryError`, is a failure. Runs in this process: bound its time and memory
     from outside (:func:`fuzz` does).
     """
     import spectramesh
-    from spectramesh.codec import stream_info
-    from spectramesh.errors import DecodeLimitError, FormatError
+
+    from ..codec import stream_info
+    from ..errors import DecodeLimitError, FormatError
 
     t0 = time.perf_counter()
     if data.startswith(_SELFTEST) and os.environ.get("SPECTRAMESH_FUZZ_SELFTEST") == "1":
@@ -420,7 +421,7 @@ def check_case(data: bytes, target: str = "smsh") -> CaseResult:
         warnings.simplefilter("always")
         try:
             if target != "smsh":
-                from spectramesh.fuzz_readers import check_reader
+                from .readers import check_reader
 
                 outcome, sig, deep = check_reader(data, target, _reader_workspace())
             else:
@@ -490,9 +491,10 @@ def seed_streams() -> list[bytes]:
     stream (GHOST, its inner stream and detail key-frame). About 4 s.
     """
     import spectramesh
-    from spectramesh import synthetic
-    from spectramesh.animation import Animation
-    from spectramesh.codec.params import DecoderFlags
+
+    from ..animation import Animation
+    from ..codec.params import DecoderFlags
+    from ..samples import synthetic
 
     out = []
     V, F = synthetic.icosphere(1)
@@ -520,7 +522,7 @@ def seed_streams() -> list[bytes]:
             out.append(spectramesh.encode(b, clusters=2, tool=tool, rank=3, layout=layout,
                                           workers=1, **extra))
     # Format 1.1 ghost stream (codec/ghost.py): a refined mesh coded through its ghost.
-    from spectramesh.datasets import refine
+    from ..samples.datasets import refine
 
     V, F = synthetic.icosphere(2)
     fine = refine(synthetic.bend_animation(V, F, frames=4, seed=4), levels=1, detail=1.0)
@@ -563,7 +565,8 @@ def _worker(case_seconds: float, memory_mb: int) -> int:
     global _DECODE_MEMORY
     import spectramesh.codec  # noqa: F401 - import (and its memory) before the limit
     import spectramesh.io  # noqa: F401
-    from spectramesh.codec.parallel import die_with_parent
+
+    from ..runtime.parallel import die_with_parent
 
     for mod in ("pygltflib", "pxr.Usd", "pxr.UsdGeom", "pxr.Sdf"):
         try:
@@ -616,7 +619,7 @@ class _Runner:
         self.proc: subprocess.Popen | None = None
 
     def _start(self) -> None:
-        from spectramesh.codec.parallel import child_env
+        from ..runtime.parallel import child_env
 
         env = child_env(dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                              MKL_NUM_THREADS="1", PYTHONWARNINGS="ignore"))
@@ -777,9 +780,9 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
     log : callable, optional
         Called with a progress line about every 30 s.
     targets : tuple of str
-        ``"smsh"`` and any of :data:`spectramesh.fuzz_readers.READER_TARGETS`.
+        ``"smsh"`` and any of :data:`spectramesh.fuzz.readers.READER_TARGETS`.
     file_seeds : dict target -> list of bytes, optional
-        Seeds of the readers (default :func:`spectramesh.fuzz_readers.seed_files`).
+        Seeds of the readers (default :func:`spectramesh.fuzz.readers.seed_files`).
     smsh_share : float
         Share of the cases that go to the decoder when readers are fuzzed too.
 
@@ -792,7 +795,7 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
     runner = _Runner(case_seconds, memory_mb)
     readers = [t for t in targets if t != "smsh"]
     if readers and file_seeds is None:
-        from spectramesh.fuzz_readers import seed_files
+        from .readers import seed_files
 
         file_seeds = seed_files()
     pools: dict[str, list[bytes]] = {}
@@ -830,7 +833,7 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
                 if target == "smsh":
                     case, strategy = mutate(base, rng, donors)
                 else:
-                    from spectramesh.fuzz_readers import mutate_file
+                    from .readers import mutate_file
 
                     case, strategy = mutate_file(base, target, rng, file_donors[target])
             except Exception as exc:  # noqa: BLE001 - a mutator's bug must not end the run
@@ -860,14 +863,14 @@ def fuzz(seeds: list[bytes], *, seconds: float = 10.0, max_cases: int | None = N
 def _suffix(target: str) -> str:
     if target == "smsh":
         return ".smsh"
-    from spectramesh.fuzz_readers import READER_TARGETS
+    from .readers import READER_TARGETS
 
     return READER_TARGETS[target]
 
 
 def target_of(path: str | os.PathLike) -> str:
     """The fuzz target a reproducer file belongs to, by its suffix."""
-    from spectramesh.fuzz_readers import READER_TARGETS
+    from .readers import READER_TARGETS
 
     suffix = Path(path).suffix.lower()
     for t, s in READER_TARGETS.items():
@@ -988,6 +991,3 @@ def _parse_targets(text: str) -> tuple[str, ...]:
                 out.append(g)
     return tuple(out)
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -6,7 +6,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .errors import FaceIndexError, InputError
+from ..errors import FaceIndexError, InputError
 
 
 def _as_mesh(V, F) -> tuple[np.ndarray, np.ndarray]:

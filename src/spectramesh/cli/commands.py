@@ -5,8 +5,8 @@ Every failure is one line on stderr and a distinct exit code (see
 space, permission denied, ...), 6 stream beyond a decoder limit, 1 internal; SIGTERM is
 unwound like Ctrl-C (exit 143). ``--debug`` shows the traceback. What the commands share
 (global options, the loop over several inputs, JSON records, progress, output names) is in
-:mod:`spectramesh.cli_base`;
-``encode`` and ``decode`` in :mod:`spectramesh.cli_codec`.
+:mod:`spectramesh.cli.base`;
+``encode`` and ``decode`` in :mod:`spectramesh.cli.codec`.
 """
 
 from __future__ import annotations
@@ -22,18 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .cli_base import (
-    Parser,
-    add_json_option,
-    error_line,
-    json_default,
-    progress_for,
-    say,
-)
-from .cli_base import add_read_options as _add_read_options
-from .cli_base import read_options as _read_options
-from .errors import SpectrameshError, UsageError
+from .._version import __version__
+from ..errors import SpectrameshError, UsageError
+from .base import Parser, add_json_option, error_line, json_default, progress_for, say
+from .base import add_read_options as _add_read_options
+from .base import read_options as _read_options
 
 # The sub-parsers' class: every command made with it takes the global options too.
 _Parser = Parser
@@ -51,7 +44,7 @@ def _emit(obj, as_json: bool, lines: list[str]) -> None:
 
 def animation_summary(anim) -> dict:
     """Return a JSON-ready description of an animation: counts, timing, box, mesh checks."""
-    from .meshcheck import mesh_report
+    from ..geometry.meshcheck import mesh_report
 
     X = anim.vertices
     lo = X.min(axis=(0, 1))
@@ -77,12 +70,12 @@ def animation_summary(anim) -> dict:
 
 
 def _cmd_info(args) -> int:
-    from . import io
+    from .. import io
 
     path = Path(args.file)
     if path.suffix.lower() == ".smsh":
-        from .cli_base import read_input_bytes
-        from .codec import stream_info
+        from ..codec import stream_info
+        from .base import read_input_bytes
 
         info = stream_info(read_input_bytes(str(path)))
         info = {"path": str(path), "format": "smsh", **info}
@@ -130,7 +123,7 @@ def _info_lines(info: dict, indent: str = "") -> list[str]:
 
 
 def _cmd_convert(args) -> int:
-    from . import io
+    from .. import io
 
     t0 = time.perf_counter()
     progress = progress_for(args, args.input)
@@ -152,8 +145,8 @@ def evaluate(original, decoded, *, stream_bytes: int | None = None, neighbours="
     Keys: ``kg`` (%), ``lr``, ``lr_rel`` (%), ``sted``, ``rms_bbox`` and ``max_bbox``
     (% of the bounding-box diagonal), and ``bpvf`` when ``stream_bytes`` is given.
     """
-    from . import metrics
-    from .errors import InconsistentFramesError
+    from .. import metrics
+    from ..errors import InconsistentFramesError
 
     if original.vertices.shape != decoded.vertices.shape:
         raise InconsistentFramesError(
@@ -181,7 +174,7 @@ def evaluate(original, decoded, *, stream_bytes: int | None = None, neighbours="
 
 
 def _cmd_eval(args) -> int:
-    from . import io
+    from .. import io
 
     progress = progress_for(args, args.decoded)
     with progress.step("read"):
@@ -233,8 +226,8 @@ def _add_report_command(sub) -> None:
 
 
 def _cmd_report(args) -> int:
-    from .htmlreport import report
-    from .htmlreport.page import ordinal
+    from ..htmlreport import report
+    from ..htmlreport.page import ordinal
 
     t0 = time.perf_counter()
     res = report(args.original, args.stream, args.output, rd=args.rd,
@@ -255,7 +248,7 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_blender_addon(args) -> int:
-    from .blender import bl_info, write_addon_zip
+    from ..blender import bl_info, write_addon_zip
 
     names = write_addon_zip(args.output, force=args.force)
     if not args.quiet:
@@ -271,7 +264,7 @@ def _cmd_blender_addon(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``spectramesh`` command.
 
-    Every parser is a :class:`~spectramesh.cli_base.Parser`, which adds the global options
+    Every parser is a :class:`~spectramesh.cli.base.Parser`, which adds the global options
     (``-q``, ``-v``, ``--debug``) itself: a command added here needs nothing more for
     them to work before or after its name.
     """
@@ -317,8 +310,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_codec_commands(sub) -> None:
     """Register the codec commands (encode, decode) and the benchmarks (bench)."""
-    from . import cli_codec
-    from .bench import cli as bench_cli
+    from . import bench as bench_cli
+    from . import codec as cli_codec
 
     cli_codec.register(sub)
     bench_cli.register(sub)
@@ -365,7 +358,3 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

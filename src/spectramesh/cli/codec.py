@@ -13,7 +13,8 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from .cli_base import (
+from ..errors import UsageError
+from .base import (
     PIPE_FORMATS,
     STDIO,
     Job,
@@ -35,7 +36,6 @@ from .cli_base import (
     write_animation,
     write_output_bytes,
 )
-from .errors import UsageError
 
 #: Extensions ``decode --format`` accepts (formats written to one file).
 DECODE_FORMATS = ("npz", "glb", "gltf", "usd", "usda", "usdc", "pc2", "mdd", "tar",
@@ -46,7 +46,7 @@ _read_stream = read_input_bytes
 
 
 def _add_output_options(s, output_help: str) -> None:
-    from .cli_distributed import add_distributed_options
+    from .distributed import add_distributed_options
 
     s.add_argument("-o", "--output", metavar="PATH", help=output_help)
     s.add_argument("-f", "--force", action="store_true", help="overwrite existing outputs")
@@ -172,7 +172,7 @@ def _check_json_and_stdout(args, jobs: list[Job]) -> None:
 
 def _quality(original, decoded, n_bytes: int) -> dict:
     """KG, LR, LR_rel, STED, RMS and max of ``decoded`` against ``original``."""
-    from .cli import evaluate
+    from .commands import evaluate
 
     res = evaluate(original, decoded, stream_bytes=n_bytes)
     return {k: res[k] for k in ("kg", "lr", "lr_rel", "sted", "rms_bbox", "max_bbox",
@@ -200,7 +200,7 @@ def _encode_name(path: str) -> str:
 
 
 def _default_kg() -> float:
-    from .codec.params import DEFAULT_TARGET_KG
+    from ..codec.params import DEFAULT_TARGET_KG
 
     return DEFAULT_TARGET_KG
 
@@ -250,7 +250,7 @@ def plan_text(stats: dict) -> str:
 
 def _chosen_params(params: dict, stats: dict) -> dict:
     """What the encoder used: the settings with their defaults, then what it chose."""
-    from .codec import EncodeParams
+    from ..codec import EncodeParams
 
     settings = asdict(EncodeParams(**params))
     chosen = {k: settings[k] for k in ("clusters", "bases", "keyframe", "keyframe_bits",
@@ -267,13 +267,13 @@ def _cmd_encode(args) -> int:
     jobs = output_plan(args.inputs, args.output, _encode_name)
     _check_json_and_stdout(args, jobs)
     params = _encode_params(args)
-    from .codec import EncodeParams
+    from ..codec import EncodeParams
 
     EncodeParams(**params).check()  # a bad setting is one usage error, not one per input
     quality = args.quality if args.quality is not None else args.json
 
     if args.scheduler:
-        from .cli_distributed import run_distributed
+        from .distributed import run_distributed
 
         return run_distributed(args, "encode", jobs, params=params, quality=quality)
 
@@ -284,9 +284,9 @@ def _cmd_encode(args) -> int:
 
 
 def _encode_one(args, job: Job, progress: Progress, params: dict, quality: bool) -> Result:
-    from . import codec
-    from .cli_distributed import resumed
-    from .io._atomic import write_bytes
+    from .. import codec
+    from ..runtime.files import write_bytes
+    from .distributed import resumed
 
     out = job.output
     times: dict = {}
@@ -335,7 +335,7 @@ def encode_result(job: Job, counts: dict, n_bytes: int, params: dict, stats: dic
     ``counts``: the animation's ``frames``, ``vertices``, ``faces``, and ``input_bytes``,
     ``raw_bytes``; ``stats``: what :func:`spectramesh.encode` reported.
     """
-    from . import metrics
+    from .. import metrics
 
     raw = counts["raw_bytes"]
     bpvf = metrics.bpvf(n_bytes, counts["frames"], counts["vertices"])
@@ -381,13 +381,12 @@ def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force
     animation written and the bytes written."""
     import numpy as np
 
-    from .codec import decode_frames
-    from .codec.decoder import _frame_selection
-    from .io._atomic import atomic_path
-    from .io.pointcache import PC2_DEFAULT_FPS, CacheWriter
+    from ..codec import decode_frames, frame_selection
+    from ..io.pointcache import PC2_DEFAULT_FPS, CacheWriter
+    from ..runtime.files import atomic_path
 
     n = int(info["frames"])
-    sel = _frame_selection(frames, n)
+    sel = frame_selection(frames, n)
     if sel.size == 0:
         raise UsageError("no frame selected")
     fps = info.get("fps") or PC2_DEFAULT_FPS
@@ -406,15 +405,15 @@ def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force
 
 def _stream_times(data: bytes):
     """The frame times a stream carries (METADATA), or None."""
-    from .codec.decoder import ParsedStream
-    from .codec.ghost import GhostDecoder, is_ghost_stream
+    from ..codec.decoder import ParsedStream
+    from ..codec.ghost import GhostDecoder, is_ghost_stream
 
     s = GhostDecoder(data).inner if is_ghost_stream(data) else ParsedStream(data)
     return s.times
 
 
 def _cmd_decode(args) -> int:
-    from . import io
+    from .. import io
 
     fmt = args.format or "npz"
     jobs = output_plan(args.inputs, args.output, _decode_name(fmt))
@@ -427,7 +426,7 @@ def _cmd_decode(args) -> int:
         raise UsageError(f"--format {fmt} contradicts the output name {named[0]}")
     frames = _parse_frames(args.frames) if args.frames else None
     if args.scheduler:
-        from .cli_distributed import run_distributed
+        from .distributed import run_distributed
 
         if args.original:
             raise UsageError("--original with --scheduler: measure the quality with a local "
@@ -446,10 +445,10 @@ def _cmd_decode(args) -> int:
 
 def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | None,
                 original) -> Result:
-    from . import codec
-    from .animation import Animation
-    from .cli_distributed import resumed
-    from .codec.limits import DecodeLimits
+    from .. import codec
+    from ..animation import Animation
+    from ..codec.limits import DecodeLimits
+    from .distributed import resumed
 
     out = job.output
     times: dict = {}
@@ -460,7 +459,7 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
     if out == STDIO:
         check_stdout()
     else:  # before the decode, not after
-        from . import io
+        from .. import io
 
         refuse_existing(out, force,
                         directory=io.format_of(out, for_writing=True) == "objseq")
@@ -501,7 +500,7 @@ def decode_result(job: Job, counts: dict, info: dict, times: dict, q: dict | Non
     :func:`~spectramesh.codec.stream_info` (``version``, ``clusters``, ``keyframe``,
     ``decoder``).
     """
-    from . import metrics
+    from .. import metrics
 
     bpvf = metrics.bpvf(counts["bytes"], counts["stream_frames"], counts["vertices"])
     record = {

@@ -11,7 +11,7 @@ both become Dask tasks:
   bases and the reconstruction) is submitted as tasks too when the clip is long, or when
   there are fewer clips than worker threads (:func:`on_dask` does the same for one
   ``spectramesh.encode`` call in this process). The encoder and the decoder do not know:
-  their :func:`~spectramesh.codec.parallel.run_tasks` calls go to a :class:`DaskRunner`.
+  their :func:`~spectramesh.runtime.parallel.run_tasks` calls go to a :class:`DaskRunner`.
 - Every task runs with BLAS on one thread, as the local encoder does, so the bytes are
   the serial encoder's whatever the number of workers and machines (of one CPU family:
   see docs/distributed.md).
@@ -42,8 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .codec.parallel import default_workers, task_runner
-from .errors import OutputExistsError, SpectrameshError, UsageError
+from ..errors import OutputExistsError, SpectrameshError, UsageError
+from ..runtime.parallel import default_workers, task_runner
 
 #: Vertex-frames (frames x vertices) from which a clip's clusters become tasks of their
 #: own even when there are more clips than worker threads (about 10 s of encoding).
@@ -131,7 +131,7 @@ def check_workers(client) -> dict:
     """Return ``{worker address: spectramesh version}``; refuse workers without
     spectramesh, warn when their version differs from this one (another version may
     write other bytes)."""
-    from . import __version__
+    from .._version import __version__
 
     versions = client.get_versions(packages=["spectramesh"])
     out = {}
@@ -189,7 +189,7 @@ def _nbytes(x) -> int:
 
 
 class DaskRunner:
-    """The ``run_tasks`` of :mod:`spectramesh.codec.parallel` as Dask tasks.
+    """The ``run_tasks`` of :mod:`spectramesh.runtime.parallel` as Dask tasks.
 
     Each ``fn(*t)`` is one task, gathered in order; large arguments (the frames of a
     cluster, the faces shared by all) are scattered once rather than carried in the
@@ -369,9 +369,9 @@ def _local_path(src: Source, data, folder: Path) -> str:
 
 def _read_animation(src: Source, data, mesh: Source | None, mesh_data, read_opts: dict):
     """Return ``(Animation, input bytes)`` of a clip on a worker."""
-    from . import io
-    from .animation import Animation
-    from .cli_base import input_size
+    from .. import io
+    from ..animation import Animation
+    from ..cli.base import input_size
 
     if isinstance(data, Animation):
         return data, 0
@@ -411,7 +411,7 @@ def _encode_clip(src: Source, data, mesh: Source | None, mesh_data, params: dict
                  read_opts: dict, quality: bool, split: bool | None,
                  spare_threads: bool) -> dict:
     """The task of one clip: read, encode (and measure); the stream comes back."""
-    from . import codec
+    from .. import codec
 
     pin_blas()
     t0, cpu0 = time.perf_counter(), time.thread_time()
@@ -454,7 +454,7 @@ def _where(runner: DaskRunner | None) -> dict:
 
 def clip_quality(original, decoded, n_bytes: int) -> dict:
     """KG, LR, LR_rel, STED, RMS and max of ``decoded`` against ``original``."""
-    from .cli import evaluate
+    from ..cli.commands import evaluate
 
     res = evaluate(original, decoded, stream_bytes=n_bytes)
     return {k: res[k] for k in ("kg", "lr", "lr_rel", "sted", "rms_bbox", "max_bbox",
@@ -468,8 +468,8 @@ def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
     ``limits``, ``max_vertices``, ``max_memory`` of :func:`spectramesh.decode`), write the
     output (here when this worker sees ``probe``, the file this run made in the output
     folder; else its bytes come back)."""
-    from . import codec, io
-    from .cli_base import read_input_bytes
+    from .. import codec, io
+    from ..cli.base import read_input_bytes
 
     pin_blas()
     t0, cpu0 = time.perf_counter(), time.thread_time()
@@ -519,7 +519,7 @@ def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
 
 
 def _size(path: str) -> int:
-    from .cli_base import input_size
+    from ..cli.base import input_size
 
     return input_size(path)
 
@@ -530,7 +530,7 @@ def _size(path: str) -> int:
 def verify_stream(path: str) -> None:
     """Check a finished ``.smsh`` output cheaply: its header and every section's CRC
     (no decoding). Raises :class:`~spectramesh.errors.FormatError` or ``OSError``."""
-    from .bitstream import read_container
+    from ..bitstream import read_container
 
     read_container(Path(path).read_bytes())
 
@@ -544,12 +544,12 @@ def verify_animation(path: str, stream: str | None = None) -> None:
     SpectrameshError or OSError
         When the output is damaged or does not match the stream.
     """
-    from . import io
-    from .errors import InputError
+    from .. import io
+    from ..errors import InputError
 
     want = None
     if stream is not None and Path(stream).is_file():
-        from .codec import ParsedStream
+        from ..codec import ParsedStream
 
         p = ParsedStream(Path(stream).read_bytes()).params
         want = (p.n_vertices, p.n_faces)
@@ -706,14 +706,14 @@ def run_clips(client, kind: str, jobs: Sequence[tuple[str, str]], *, params: dic
     """
     from distributed import as_completed
 
-    from .io._atomic import check_output
+    from ..runtime.files import check_output
 
     if kind not in ("encode", "decode"):
         raise UsageError(f"run_clips: kind is 'encode' or 'decode', not {kind!r}")
     params = dict(params or {})
     read_options = dict(read_options or {})
     if kind == "encode":
-        from .codec import EncodeParams
+        from ..codec import EncodeParams
 
         EncodeParams(**params).check()
     results: list[ClipResult | None] = [None] * len(jobs)
@@ -831,7 +831,7 @@ def _input_payload(path: str, read_options: dict):
     a folder or a glob (read here with the same options)."""
     if Path(path).is_file():
         return Path(path).read_bytes()
-    from . import io
+    from .. import io
 
     return io.read(path, **read_options)
 
@@ -864,8 +864,8 @@ def _exist(paths: list[str]) -> list[bool]:
 
 def _finish(kind: str, inp: str, out: str, res: dict, force: bool, sent: bool) -> ClipResult:
     """Write a finished clip's output (when it came back as bytes) and say how it went."""
-    from . import metrics
-    from .io._atomic import write_bytes
+    from .. import metrics
+    from ..runtime.files import write_bytes
 
     if not res.get("ok"):
         return ClipResult(inp, out, False, error=res["error"], error_type=res["error_type"],
@@ -886,7 +886,7 @@ def _finish(kind: str, inp: str, out: str, res: dict, force: bool, sent: bool) -
 
 
 def _stream_name(path: str) -> str:
-    from .cli_base import animation_stem
+    from ..cli.base import animation_stem
 
     return animation_stem(str(path)) + ".smsh"
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import sys
 import time
 
-from ..cli_base import progress_enabled
 from ..errors import UsageError
+from .base import progress_enabled
 
 
 def register(sub) -> None:
@@ -39,7 +39,7 @@ def _missing(parser) -> int:
 
 
 def _cmd_rd(args) -> int:
-    from .rd import read_rows, run_rd
+    from ..bench.rd import read_rows, run_rd
 
     codecs = None
     if args.codecs:

@@ -149,7 +149,7 @@ def die_with_parent(parent_pid: int | None = None, *, use_prctl: bool = True) ->
     return how
 
 
-def _worker_init(parent_pid: int) -> None:
+def worker_init(parent_pid: int) -> None:
     """Worker initializer: end with the parent; and Ctrl-C goes to the parent, which
     stops the workers itself (otherwise each worker prints its own KeyboardInterrupt
     traceback)."""
@@ -169,7 +169,7 @@ _HELD_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM") if hasat
 
 
 @contextlib.contextmanager
-def _signals_held() -> Iterator[None]:
+def signals_held() -> Iterator[None]:
     """Hold Ctrl-C (and SIGTERM, which the command line unwinds the same way) back during
     the block and deliver it just after.
 
@@ -227,6 +227,11 @@ def progress_bar(progress, desc: str, total: int):
 _RUNNER: ContextVar[Callable | None] = ContextVar("spectramesh_task_runner", default=None)
 
 
+def current_runner() -> Callable | None:
+    """Return the task runner :func:`task_runner` put in charge here, or None (processes)."""
+    return _RUNNER.get()
+
+
 @contextlib.contextmanager
 def task_runner(runner: Callable | None) -> Iterator[None]:
     """Send the :func:`run_tasks` calls made in this block (in this thread) to ``runner``.
@@ -276,9 +281,9 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple], workers: int | None = None,
     # fork is fastest where it is safe (Linux); elsewhere spawn re-imports the package.
     method = "fork" if "fork" in mp.get_all_start_methods() and os.name == "posix" else "spawn"
     pool = ProcessPoolExecutor(max_workers=min(workers, n), mp_context=mp.get_context(method),
-                               initializer=_worker_init, initargs=(os.getpid(),))
+                               initializer=worker_init, initargs=(os.getpid(),))
     try:
-        with _signals_held():  # the workers are forked here, at the first submit
+        with signals_held():  # the workers are forked here, at the first submit
             futures = [pool.submit(_pinned, fn, t) for t in tasks]
         out = []
         for f in futures:
