@@ -371,15 +371,29 @@ from spectramesh.cli import evaluate
 path, J, K, route = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 extra = 0
 if route == "twolevel":
-    # what a stream would be with the two-level basis on both sides (no format has it)
-    from spectramesh.codec import decoder, encoder
+    # what a stream would be with the two-level basis on both sides (no format has it):
+    # the per-cluster coders build the encoder's basis (basis_of) and the decoder's
+    # (SpectralBasis, in ClusterState); the counts, shared with the forked workers, show
+    # that both patches took effect
+    import multiprocessing as mp
+    from spectramesh.codec import coders
     from spectramesh.spectral.twolevel import TwoLevelBasis
-    encoder._basis_of = lambda K_, F_, k, mass: TwoLevelBasis(K_, F_, k, mass=mass)
-    decoder.SpectralBasis = lambda K_, F_, k, mass="voronoi": TwoLevelBasis(K_, F_, k, mass=mass)
+    calls = {"encode": mp.Value("i", 0), "decode": mp.Value("i", 0)}
+    def counted(side, make):
+        def basis(*a, **k):
+            with calls[side].get_lock():
+                calls[side].value += 1
+            return make(*a, **k)
+        return basis
+    coders.basis_of = counted("encode", lambda K_, F_, k, mass: TwoLevelBasis(K_, F_, k, mass=mass))
+    coders.SpectralBasis = counted("decode", lambda K_, F_, k, mass="voronoi": TwoLevelBasis(
+        K_, F_, k, mass=mass))
 anim = io.read(path)
 t0 = time.perf_counter(); stats = {}
 data = codec.encode(anim, clusters=J, bases=K, stats=stats)
 t_enc = time.perf_counter() - t0
+if route == "twolevel":
+    assert calls["encode"].value > 0, "the encoder did not use the two-level basis"
 load = os.getloadavg()[0]
 def cpu():
     import resource
@@ -389,6 +403,7 @@ t0, c0 = time.perf_counter(), cpu()
 dec = codec.decode(data)
 t_dec, c_dec = time.perf_counter() - t0, cpu() - c0
 if route == "twolevel":
+    assert calls["decode"].value > 0, "the decoder did not use the two-level basis"
     # the bits a stream would need to send the ghosts (gaps and ghost connectivity)
     from spectramesh.coding import entropy
     from spectramesh.coding.connectivity import encode_connectivity

@@ -190,17 +190,21 @@ def _perturbed_decode(data, rel, monkeypatch):
     from spectramesh.codec import decoder as dec_mod
 
     real = dec_mod.decode_keyframes
+    calls = []
 
     def noisy(*args, **kw):
+        calls.append(1)
         K = real(*args, **kw)
         rng = np.random.default_rng(7)
         return K * (1.0 + rel * rng.uniform(-1, 1, size=K.shape))
 
     monkeypatch.setattr(dec_mod, "decode_keyframes", noisy)
     try:
-        return spectramesh.decode(data).vertices
+        out = spectramesh.decode(data).vertices
     finally:
         monkeypatch.setattr(dec_mod, "decode_keyframes", real)
+    assert calls, "the patched key-frame decoder was not used"
+    return out
 
 
 @pytest.mark.parametrize("mesh", ["bumpy", "icosphere"])

@@ -353,7 +353,7 @@ def test_report_of_a_ghost_stream(tmp_path, refined, stream):
 
 
 def test_ghost_stream_obeys_the_decoder_limits(refined, stream):
-    from spectramesh.codec.decoder import decode_frames
+    from spectramesh.codec import decode_frames
     from spectramesh.errors import DecodeLimitError
 
     n = refined.n_vertices

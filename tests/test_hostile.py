@@ -367,7 +367,8 @@ def test_cluster_decode_without_blas_pinning_agrees():
     bit-exact arithmetic, is what keeps decoders in agreement."""
     from threadpoolctl import threadpool_limits
 
-    from spectramesh.codec.decoder import Decoder, decode_cluster
+    from spectramesh.codec.coders import decode_cluster
+    from spectramesh.codec.decoder import Decoder
 
     data = (Path(__file__).parent / "fixtures" / "v1_0_bend.smsh").read_bytes()
     dec = Decoder(data)

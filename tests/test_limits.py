@@ -12,8 +12,8 @@ import pytest
 
 import spectramesh
 from spectramesh.bitstream import SectionTag
+from spectramesh.codec import coders, stream_info
 from spectramesh.codec import decoder as decoder_module
-from spectramesh.codec import stream_info
 from spectramesh.codec.limits import (
     DEFAULT_MAX_MEMORY,
     DecodeLimits,
@@ -96,8 +96,16 @@ def test_bomb_is_refused_by_default_before_any_expensive_step(small_stream, monk
     def never(*a, **k):
         raise AssertionError("expensive decoding step reached")
 
+    real_connectivity = decoder_module.decode_connectivity
     monkeypatch.setattr(decoder_module, "decode_connectivity", never)
-    monkeypatch.setattr(decoder_module, "SpectralBasis", never)
+    monkeypatch.setattr(coders, "SpectralBasis", never)  # the decoder's basis (coders.py)
+    # the patches take effect: a stream within the limits reaches both steps
+    with pytest.raises(AssertionError, match="expensive"):
+        decoder_module.Decoder(small_stream)
+    monkeypatch.setattr(decoder_module, "decode_connectivity", real_connectivity)
+    with pytest.raises(AssertionError, match="expensive"):
+        coders.decode_cluster(*decoder_module.Decoder(small_stream).cluster_task(0))
+    monkeypatch.setattr(decoder_module, "decode_connectivity", never)
     t0 = time.perf_counter()
     with pytest.raises(DecodeLimitError, match=r"250,000 vertices x 1,000.*--max-memory 8G"):
         spectramesh.decode(data)

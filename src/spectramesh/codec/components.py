@@ -32,10 +32,18 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from ..coding.keyframes import MAX_BITS, dequantize, quantization_grid, quantize
+from ..coding.coefficients import default_bands, default_steps
+from ..coding.keyframes import (
+    MAX_BITS,
+    dequantize,
+    encode_keyframes,
+    quantization_grid,
+    quantize,
+)
 from ..geometry.laplacian import cotmatrix
 
-__all__ = ["band_steps", "keyframe_bits", "null_band", "separate_merged_vertices"]
+__all__ = ["band_steps", "code_keyframes", "keyframe_bits", "null_band",
+           "separate_merged_vertices"]
 
 
 def _edges(F: np.ndarray) -> np.ndarray:
@@ -295,7 +303,39 @@ def band_steps(basis, q: float, tilt: float) -> tuple[np.ndarray, np.ndarray]:
     tilted steps of :mod:`~spectramesh.coding.coefficients` from the step ``q``, with the
     null modes of small components in bands of their own (:func:`null_band`). The
     bands depend on the basis alone, not on ``q``."""
-    from ..coding.coefficients import default_bands, default_steps
-
     bands = default_bands(basis.k)
     return null_band(basis, bands, default_steps(q, bands, tilt=tilt))
+
+
+def code_keyframes(keys: np.ndarray, F: np.ndarray, bits: int, *, warn=None):
+    """Code key-frames so that small components and merged vertices survive the grid:
+    the bits raised where a component needs it (:func:`keyframe_bits`), merged vertices
+    moved apart (:func:`separate_merged_vertices`), then the static key-frame coder
+    (:func:`~spectramesh.coding.keyframes.encode_keyframes`). The one sequence of the
+    codec's key-frames, rate control's candidates and the ghost's detail key-frames.
+
+    Parameters
+    ----------
+    keys : (K, V, 3) float64
+    F : (T, 3) int64
+    bits : int
+        The bits asked for.
+    warn : callable, optional
+        Called with the reason when the bits were raised, before the key-frames are
+        coded (the caller warns at its own stack level).
+
+    Returns
+    -------
+    bits : int
+        The bits used.
+    data : bytes
+        The KEYFRAMES payload.
+    decoded : (K, V, 3) float64
+        The key-frames as the decoder will have them.
+    """
+    bits, why = keyframe_bits(keys, F, bits)
+    if why and warn is not None:
+        warn(why)
+    keys = separate_merged_vertices(keys, F, bits)
+    data, decoded = encode_keyframes(keys, F, bits=bits)
+    return bits, data, decoded

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..bitstream import ByteReader, ByteWriter
-from ..coding.entropy import read_bands, write_bands
+from ..coding.entropy import MAX_COUNT, read_bands, write_bands
 
 
 def isolated_vertices(F: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -48,8 +48,6 @@ def read_isolated(data, n_frames: int, n_vertices: int, offset: int = 0):
     strictly within ``0 .. V-1``, every quantised delta stay within ``2**36`` and every
     quantised position within ``2**40``, and the positions must be finite.
     """
-    from ..coding.entropy import MAX_COUNT
-
     r = ByteReader(data, section="ISOLATED", base_offset=offset)
     count = r.varint("isolated vertex count", max_value=n_vertices)
     if n_frames * count * 3 + count > MAX_COUNT:

@@ -6,12 +6,13 @@ two cannot drift apart (Draco's layout: one definition per stage).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum, IntFlag
 
 import numpy as np
 
 from ..bitstream import ByteReader, ByteWriter
+from ..coding.entropy import read_bands, write_bands
 from ..errors import CorruptStreamError, TruncatedStreamError, UsageError
 
 #: Limits a decoder enforces before allocating anything (see docs/format.md).
@@ -394,8 +395,6 @@ class ClusterInfo:
 def write_clusters(labels: np.ndarray, clusters: list[ClusterInfo]) -> bytes:
     """Return the CLUSTERS payload: frame labels, then per cluster its basis and steps
     (and its per-frame transfer mask, when the clusters carry one)."""
-    from ..coding.entropy import write_bands
-
     w = ByteWriter().varint(len(clusters))
     write_bands(w, [np.asarray(labels, dtype=np.int64)])
     for c in clusters:
@@ -442,8 +441,6 @@ def with_tools(clusters: list[ClusterInfo], tools: list[ClusterTool], n_vertices
     A ``VERTEX_PCA`` cluster has no key frame and codes in the vertex domain: its entry
     must say ``k = V`` with one band.
     """
-    from dataclasses import replace
-
     out = []
     for j, (c, tool) in enumerate(zip(clusters, tools, strict=True)):
         if tool == ClusterTool.VERTEX_PCA and (c.key_frame >= 0 or c.k != n_vertices
@@ -465,8 +462,6 @@ def read_clusters(data, n_frames: int, n_vertices: int, offset: int = 0, *,
     ``frame_choice``: the stream's PARAMS set ``FRAME_CHOICE``, so each cluster ends with
     its transfer mask.
     """
-    from ..coding.entropy import read_bands
-
     r = ByteReader(data, section="CLUSTERS", base_offset=offset)
     J = r.varint("cluster count", max_value=min(MAX_CLUSTERS, n_frames))
     if J < 1:

@@ -16,7 +16,7 @@ structure (tool, clusters, bases, key-frame precision, alignment) the step is fo
 secant search in log-log space from a model start: the error of the quantised factors is
 about ``sqrt(rows * rank / 12) * step`` (each weight's error moves one unit-norm
 temporal column), which gives the first step, and each evaluation corrects the slope.
-The rank follows the step (:func:`~spectramesh.codec.encoder.rank_for_step`: components
+The rank follows the step (:func:`~spectramesh.codec.coders.rank_for_step`: components
 below the quantisation noise do not pay), scaled by a factor the search also tries.
 Candidates that cannot reach the target (a spectral basis whose transfer error floor is
 above it) are dropped as soon as that shows. Of the candidates that reach the target
@@ -28,30 +28,29 @@ The measured qualities are computed exactly as the decoder will produce the fram
 
 from __future__ import annotations
 
+import copy
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..cluster import keyframes as choose_keyframes
 from ..cluster import kmedoids
 from ..coding.coefficients import encode_cluster_coefficients
-from ..coding.keyframes import encode_keyframes
 from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
 from ..errors import InputError
+from ..metrics import lr_error, lr_per_frame
 from ..runtime.parallel import run_tasks
 from ..transfer import DeformationTransfer
-from . import components
-from .encoder import (
-    Plan,
-    Prepared,
-    _basis_of,
-    _pca_layout,
-    assemble_stream,
+from .coders import (
+    basis_of,
     rank_for_step,
     spectral_scale,
     surface_area,
+    transfer_choice,
+    vertex_info,
 )
+from .components import band_steps
 from .params import (
     DEFAULT_TARGET_KG,
     TOOL_NAMES,
@@ -62,6 +61,8 @@ from .params import (
     default_bases,
     default_clusters,
 )
+from .plan import Plan, Prepared, cluster_key, cluster_keyframes, pca_layout
+from .stream import assemble_stream
 
 #: Acceptance window of a target, as fractions of it (issue 9: KG in [0.85 X, X], size
 #: in [0.9 Y, Y]); the search aims at the middle.
@@ -122,8 +123,6 @@ class _Candidate:
         kg = 100.0 * float(np.linalg.norm(Y - Y_hat)) / self.denom
         lr = None
         if self.need_lr:
-            from ..metrics import lr_error
-
             lr = float(lr_error(Y, Y_hat, self.prep.F))
         return kg, lr
 
@@ -165,12 +164,8 @@ class VertexCandidate(_Candidate):
 
     def _infos(self, plan: Plan) -> list[ClusterInfo]:
         n, nf = self.prep.n_vertices, self.prep.n_frames
-        mask = np.zeros(nf, dtype=bool) if self.p.decoder & DecoderFlags.FRAME_CHOICE \
-            else None
-        return [ClusterInfo(np.arange(nf, dtype=np.int64), -1, n, n,
-                            np.array([0, n], dtype=np.int64),
-                            np.array([plan.step * self.prep.diag]), mask,
-                            ClusterTool.VERTEX_PCA)]
+        return [vertex_info(np.arange(nf, dtype=np.int64), n, plan.step * self.prep.diag,
+                            self.p.decoder)]
 
     def _stream(self, plan: Plan, payload: bytes) -> bytes:
         return assemble_stream(self.prep, self.p, plan, self.motion_bytes, self.Y,
@@ -200,11 +195,6 @@ SPECTRAL_BASES = 600
 SUBSET_FRAMES = 24
 
 
-def _basis_task(K, F, k: int, mass: str):
-    """A worker's task: the canonical basis of one decoded key-frame."""
-    return _basis_of(K, F, k, mass)
-
-
 class SpectralCandidate(_Candidate):
     """J clusters with their key-frames and bases, coded by the trajectory PCA of their
     spectral coefficients or (``tool=PREDICTIVE``) by format 1.0's predictive coder."""
@@ -221,31 +211,27 @@ class SpectralCandidate(_Candidate):
         J = len(self.clustering.medoids)
         self.bases = int(bases)
         self.name = f"spectral J={J} K={bases} bits={self.bits} {layout.name.lower()}"
-        keys = choose_keyframes(Y, F, self.clustering, method=p.keyframe)
         # Small components and merged vertices must survive the grid: see components.py.
-        self.bits = components.keyframe_bits(keys, F, self.bits)[0]
-        keys = components.separate_merged_vertices(keys, F, self.bits)
-        self.key_bytes, K_hat = encode_keyframes(keys, F, bits=self.bits)
+        self.bits, self.key_bytes, K_hat = cluster_keyframes(Y, F, self.clustering,
+                                                             p.keyframe, self.bits)
         self.states = []
         flags = DecoderFlags(p.decoder)
         # the bases, the costly part, on worker processes (one per core)
-        bases_ = run_tasks(_basis_task, [(K_hat[j], F, self.bases, p.mass) for j in range(J)],
+        bases_ = run_tasks(basis_of, [(K_hat[j], F, self.bases, p.mass) for j in range(J)],
                            workers)
         for j in range(J):
             frames = np.asarray(self.clustering.members[j], dtype=np.int64)
-            key = int(self.clustering.medoids[j]) if p.keyframe == "medoid" else -1
+            key = cluster_key(self.clustering, j, p.keyframe)
             coded = frames[frames != key]
             K = K_hat[j]
             basis = bases_[j]
             C_key = basis.project(K)
             st = {"frames": frames, "key": key, "coded": coded, "K": K, "basis": basis,
-                  "C_key": C_key, "bands": components.band_steps(basis, 1.0, p.step_tilt)[0],
+                  "C_key": C_key, "bands": band_steps(basis, 1.0, p.step_tilt)[0],
                   "scale": spectral_scale(K, F), "key_err2": 0.0, "key_lr": 0.0}
             if key >= 0:  # the key frame decodes to the decoded key-frame
                 st["key_err2"] = float(((Y[key] - K) ** 2).sum())
                 if need_lr:
-                    from ..metrics import lr_error
-
                     st["key_lr"] = float(lr_error(Y[key][None], K[None], F))
             if coded.size:
                 C = basis.project(Y[coded])
@@ -268,8 +254,6 @@ class SpectralCandidate(_Candidate):
     def predictive(self) -> SpectralCandidate:
         """The same clusters, key-frames and bases coded by format 1.0's predictive coder
         (shares every array with this candidate)."""
-        import copy
-
         other = copy.copy(self)
         other.tool = ClusterTool.PREDICTIVE
         other.name = self.name.replace("spectral", "predictive").rsplit(" ", 1)[0]
@@ -285,7 +269,7 @@ class SpectralCandidate(_Candidate):
 
     def _info(self, st, step: float, transfer) -> ClusterInfo:
         basis = st["basis"]
-        steps = components.band_steps(basis, step * st["scale"], self.p.step_tilt)[1]
+        steps = band_steps(basis, step * st["scale"], self.p.step_tilt)[1]
         flags = DecoderFlags(self.p.decoder)
         if not (flags & DecoderFlags.FRAME_CHOICE and flags & DecoderFlags.DEFORMATION_TRANSFER):
             transfer = None
@@ -316,7 +300,7 @@ class SpectralCandidate(_Candidate):
                 ranks_out.append(0)
                 continue
             q = step * st["scale"]
-            steps = components.band_steps(basis, q, self.p.step_tilt)[1]
+            steps = band_steps(basis, q, self.p.step_tilt)[1]
             n = st["coded"].size
             sub = np.arange(n) if full or n <= SUBSET_FRAMES else np.unique(
                 np.linspace(0, n - 1, SUBSET_FRAMES).round().astype(np.int64))
@@ -333,21 +317,12 @@ class SpectralCandidate(_Candidate):
                 data = blk.data
                 C_hat = st["C_key"] + blk.Z_hat[:, :, sub].transpose(2, 0, 1)
             P = basis.reconstruct(C_hat)
-            out = P
             Yc = self.Y[st["coded"][sub]]
-            if "dt" in st:
-                re = (basis.U, basis.M, C_hat) if flags & DecoderFlags.REIMPOSE else None
-                T = st["dt"].transfer(P, reimpose=re)
-                if flags & DecoderFlags.FRAME_CHOICE:
-                    use = ((T - Yc) ** 2).sum(axis=(1, 2)) < ((P - Yc) ** 2).sum(axis=(1, 2))
-                    out = np.where(use[:, None, None], T, P)
-                    transfer[sub] = use
-                else:
-                    out = T
+            use, out = transfer_choice(basis, st.get("dt"), P, C_hat, Yc, flags)
+            if use is not None:
+                transfer[sub] = use
             err2 += float(((out - Yc) ** 2).sum()) * (n / sub.size)
             if self.need_lr:
-                from ..metrics import lr_per_frame
-
                 lr_parts.append((lr_per_frame(Yc, out, self.prep.F), n))
             infos.append(self._info(st, step, transfer))
             payloads.append(data)
@@ -572,7 +547,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
     state = {"best": None, "closest": None}
     bar = None
     if progress:
-        from tqdm import tqdm
+        from tqdm import tqdm  # defers tqdm (150 ms at import; only a bar needs it)
 
         bar = tqdm(desc="rate control", leave=False, unit="candidate")
 
@@ -599,7 +574,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
     nf, n = prep.n_frames, prep.n_vertices
     vertex_step = None
     if ClusterTool.VERTEX_PCA in tools:
-        lay = _pca_layout(p.layout, ClusterTool.VERTEX_PCA)
+        lay = pca_layout(p.layout, ClusterTool.VERTEX_PCA)
         aligns = [bool(p.align)] if p.align is not None else [True, False]
         cands = [VertexCandidate(prep, p, need_lr, al, lay) for al in aligns]
         if len(cands) > 1:
@@ -611,7 +586,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         vertex_step = pt.step if pt is not None else None
     if ClusterTool.SPECTRAL_PCA in tools:
         K = min(SPECTRAL_BASES, default_bases(n)) if p.bases is None else int(p.bases)
-        lay = _pca_layout(p.layout, ClusterTool.SPECTRAL_PCA)
+        lay = pca_layout(p.layout, ClusterTool.SPECTRAL_PCA)
         start = vertex_step
         ref = state["best"] or state["closest"]
         if p.keyframe_bits is not None:
@@ -668,8 +643,6 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         if closest is None:
             raise InputError(f"no plan can be coded for this animation (tried: "
                              f"{', '.join(o.name for o in outcomes) or 'none'})")
-        import warnings
-
         hint = ""
         if kind == "bpvf":
             hint = f" at KG {float(closest.kg):.3g} %"
@@ -677,8 +650,9 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 # the faces in the caller's order are often most of a small budget
                 hint += ("; --any-face-order (any_face_order=True) codes the faces in "
                          "fewer bits, the vertex order still exact")
+        # (stack: this function, encode_single, codec.encode, then the caller of encode)
         warnings.warn(f"no plan reaches {kind} <= {target:g}; the closest reached "
-                      f"{closest.metric(kind, fv):.4g}{hint}", stacklevel=3)
+                      f"{closest.metric(kind, fv):.4g}{hint}", stacklevel=4)
         best = closest
     data, plan, kg, lr = best.build()
     if not missed and kind != "bpvf" and isinstance(best.cand, SpectralCandidate):

@@ -27,8 +27,9 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from contextvars import ContextVar
+from multiprocessing.connection import wait as mp_wait
 
 from threadpoolctl import threadpool_limits
 
@@ -86,8 +87,6 @@ def _parent_waiter(parent_pid: int | None) -> Callable[[], None] | None:
     """A blocking call that returns when the parent has ended, or None."""
     parent = mp.parent_process()
     if parent is not None and getattr(parent, "sentinel", None) is not None:
-        from multiprocessing.connection import wait as mp_wait
-
         sentinel = parent.sentinel
         return lambda: mp_wait([sentinel])
     if parent_pid is None:
@@ -218,7 +217,7 @@ def progress_bar(progress, desc: str, total: int):
         return None
     if callable(progress):
         return progress(desc, total)
-    from tqdm import tqdm
+    from tqdm import tqdm  # defers tqdm (150 ms at import; only a bar needs it)
 
     return tqdm(desc=desc, total=total, leave=False, unit="cluster")
 
@@ -248,6 +247,20 @@ def task_runner(runner: Callable | None) -> Iterator[None]:
         yield
     finally:
         _RUNNER.reset(token)
+
+
+def _process_pool(workers: int, method: str) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes started by ``method`` that end with this process
+    and leave Ctrl-C to it (:func:`worker_init`)."""
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),
+                               initializer=worker_init, initargs=(os.getpid(),))
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Stop ``pool``'s processes now (an error or Ctrl-C), not after their tasks."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 def run_tasks(fn: Callable, tasks: Sequence[tuple], workers: int | None = None,
@@ -280,8 +293,7 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple], workers: int | None = None,
         return out
     # fork is fastest where it is safe (Linux); elsewhere spawn re-imports the package.
     method = "fork" if "fork" in mp.get_all_start_methods() and os.name == "posix" else "spawn"
-    pool = ProcessPoolExecutor(max_workers=min(workers, n), mp_context=mp.get_context(method),
-                               initializer=worker_init, initargs=(os.getpid(),))
+    pool = _process_pool(min(workers, n), method)
     try:
         with signals_held():  # the workers are forked here, at the first submit
             futures = [pool.submit(_pinned, fn, t) for t in tasks]
@@ -292,9 +304,61 @@ def run_tasks(fn: Callable, tasks: Sequence[tuple], workers: int | None = None,
                 progress()
     except BaseException:
         # An error or Ctrl-C: stop the other workers now rather than finish their tasks.
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
+        _stop(pool)
         raise
     pool.shutdown()
     return out
+
+
+class Background:
+    """One call started by :func:`run_in_background`: in another process, or (where no
+    process is started) deferred to :meth:`result`, in this one."""
+
+    def __init__(self, fn: Callable, args: tuple, pool: ProcessPoolExecutor | None = None,
+                 future: Future | None = None):
+        self._fn, self._args, self._pool, self._future = fn, args, pool, future
+
+    @property
+    def in_process(self) -> bool:
+        """Whether the call runs in another process."""
+        return self._pool is not None
+
+    def result(self):
+        """Return the call's result (waiting for its process, or running it here); an
+        error or Ctrl-C while waiting stops the process first."""
+        if self._pool is None:
+            return self._fn(*self._args)
+        try:
+            out = self._future.result()
+        except BaseException:
+            self.abort()
+            raise
+        self._pool.shutdown()
+        return out
+
+    def abort(self) -> None:
+        """Stop the call's process now (an error or Ctrl-C elsewhere), not after its job;
+        nothing to do when it runs in this process or has finished."""
+        if self._pool is not None:
+            _stop(self._pool)
+
+
+def run_in_background(fn: Callable, *args, workers: int | None = None) -> Background:
+    """Start ``fn(*args)`` in one other process while this one goes on; return the
+    :class:`Background` whose :meth:`~Background.result` gives its value.
+
+    The process is forked, and like :func:`run_tasks`' workers it ends with this process
+    and leaves Ctrl-C to it. The call runs here instead, when :meth:`~Background.result`
+    is called, where ``workers`` is 1, a :func:`task_runner` is in charge (Dask), this
+    machine has one usable core, or fork is not safe (not POSIX).
+    """
+    if workers == 1 or current_runner() is not None or default_workers(2) < 2 \
+            or "fork" not in mp.get_all_start_methods() or os.name != "posix":
+        return Background(fn, args)
+    pool = _process_pool(1, "fork")
+    try:
+        with signals_held():
+            return Background(fn, args, pool, pool.submit(fn, *args))
+    except BaseException:
+        _stop(pool)
+        raise
