@@ -531,7 +531,7 @@ def test_cli_corrupt_and_truncated_streams_exit_4(tmp_path, stream):
 KEYFRAME_GRID = ("KEYFRAMES: an extreme grid origin or step decodes to NaN (overflow "
                  "warnings, then a CorruptStreamError): needs the keyframes.py change "
                  "reported in docs/robustness.md")
-UNLOCATED = ("decoder.py _guard: errors of the decoding steps say no section or offset; "
+UNLOCATED = ("decoder.py guard: errors of the decoding steps say no section or offset; "
              "needs the decoder.py change reported in docs/robustness.md")
 
 

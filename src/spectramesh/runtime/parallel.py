@@ -318,11 +318,6 @@ class Background:
                  future: Future | None = None):
         self._fn, self._args, self._pool, self._future = fn, args, pool, future
 
-    @property
-    def in_process(self) -> bool:
-        """Whether the call runs in another process."""
-        return self._pool is not None
-
     def result(self):
         """Return the call's result (waiting for its process, or running it here); an
         error or Ctrl-C while waiting stops the process first."""
