@@ -26,8 +26,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 # --- the only imports of spectramesh (one line each to update if modules move) ---------
-from spectramesh import Animation, datasets, synthetic
+from spectramesh import Animation
 from spectramesh.codec import decode, decode_frames, encode, stream_info
+from spectramesh.samples import datasets, synthetic
 
 # ----------------------------------------------------------------------------------------
 
