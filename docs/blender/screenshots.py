@@ -9,8 +9,13 @@
         /tmp/demo/fox.smsh docs/blender
     .venv/bin/python docs/blender/screenshots.py docs/blender   # crop, fewer colours
 
-It opens File > Import > spectramesh (.smsh) on the stream, shoots the file browser with
-the import options, runs the import, shoots the imported animation with its Mesh Cache
+It needs Debian's ``blender``, ``xvfb``, ``xdotool`` (the menu is opened with real mouse
+events, as a person would) and ``imagemagick`` (``import -window root`` shoots the screen
+with the open menus, which Blender's own screenshot leaves out).
+
+It opens the File menu and its Import submenu with the mouse (xdotool) and shoots the
+spectramesh (.smsh) entry, opens the import on the stream, shoots the file browser with
+the stream listed and the import options beside it, runs the import, shoots the imported animation with its Mesh Cache
 modifier, opens File > Export > spectramesh (.smsh) and shoots its options, runs the
 export and shoots the status bar while it runs (the last shot before it ends is kept).
 The stream of docs/blender.md: ``spectramesh encode src/spectramesh/samples/data/Fox.glb
@@ -18,6 +23,7 @@ The stream of docs/blender.md: ``spectramesh encode src/spectramesh/samples/data
 """
 
 import os
+import subprocess
 import sys
 import time
 
@@ -27,10 +33,21 @@ except ImportError:  # run by spectramesh's Python: crop the shots (PIL comes wi
     bpy = None
 
 # What docs/blender.md shows of each shot: (left, top, right, bottom) in pixels, or None.
-CROPS = {"import-options.png": None, "imported.png": None,
+CROPS = {"import-menu.png": (0, 0, 720, 600), "import-options.png": None, "imported.png": None,
          "export-options.png": (1036, 76, 1280, 640), "progress.png": (0, 778, 560, 800)}
 ZIP = COMMAND = STREAM = OUT = ""
-state = {"step": "open", "t": time.monotonic()}
+state = {"step": "menu", "t": time.monotonic()}
+# File > Import, then down the submenu to its last entry (the add-on appends its own), with
+# pauses a person's pointer would make: Blender opens a submenu on hover.
+# Entries of File > Import in Blender 3.4 --factory-startup with the add-on (12 + 1).
+IMPORT_ENTRIES = 13
+MENU_SCRIPT = """
+xdotool mousemove 300 300; sleep 0.3; xdotool mousemove 46 12; sleep 0.5; xdotool click 1
+sleep 1.0; xdotool mousemove 70 295; sleep 0.4; xdotool mousemove 76 296; sleep 1.2
+xdotool mousemove 300 295; sleep 0.4; xdotool mousemove 300 {y}; sleep 1.0
+import -window root {out}
+xdotool key Escape; sleep 0.2; xdotool key Escape; sleep 0.2; xdotool key Escape
+"""
 
 
 def crop(folder: str) -> None:
@@ -75,6 +92,18 @@ def browser_window():
 
 def tick():
     step, waited = state["step"], time.monotonic() - state["t"]
+    if step == "menu":  # the add-on's entry is the Import submenu's last
+        y = 294 + 21 * (IMPORT_ENTRIES - 1)
+        state["menu"] = subprocess.Popen(
+            ["bash", "-c", MENU_SCRIPT.format(y=y, out=f"{OUT}/import-menu.png")])
+        state.update(step="menu-wait", t=time.monotonic())
+        return 0.5
+    if step == "menu-wait":
+        if state["menu"].poll() is None:
+            return 0.2
+        print("wrote", f"{OUT}/import-menu.png", flush=True)
+        state.update(step="open", t=time.monotonic())
+        return 1.0
     if step == "open":
         for obj in list(bpy.data.objects):
             bpy.data.objects.remove(obj)
@@ -83,7 +112,26 @@ def tick():
             bpy.ops.import_scene.smsh("INVOKE_DEFAULT", filepath=STREAM)
         state.update(step="dialog", t=time.monotonic())
         return 1.5
-    if step == "dialog":
+    if step == "dialog":  # list the stream, select it and show the options panel
+        win = browser_window()
+        browser = area("FILE_BROWSER", win)
+        browser.spaces[0].show_region_tool_props = True
+        region = next(r for r in browser.regions if r.type == "WINDOW")
+        with bpy.context.temp_override(window=win, area=browser, region=region):
+            bpy.ops.file.refresh()
+        state.update(step="select", t=time.monotonic())
+        return 1.5
+    if step == "select":
+        win = browser_window()
+        browser = area("FILE_BROWSER", win)
+        region = next(r for r in browser.regions if r.type == "WINDOW")
+        # a click on the stream's row (the first of the list), as a person would select it
+        row_y = 800 - (region.y + region.height) + 33
+        subprocess.run(["xdotool", "mousemove", str(region.x + 60), str(row_y), "click", "1"],
+                       check=True)
+        state.update(step="options", t=time.monotonic())
+        return 1.5
+    if step == "options":
         execute_browser("import-options.png")
         state.update(step="running", t=time.monotonic())
         return 0.3
@@ -119,7 +167,11 @@ def tick():
             bpy.ops.file.refresh()
         state.update(step="export", t=time.monotonic())
         return 2.0
-    if step == "export":
+    if step == "export":  # this script's own output of an earlier run would end it at once
+        params = area("FILE_BROWSER", browser_window()).spaces[0].params
+        earlier = os.path.join(params.directory.decode(), params.filename)
+        if os.path.exists(earlier):
+            os.remove(earlier)
         state["output"] = execute_browser("export-options.png")
         state.update(step="exporting", t=time.monotonic())
         return 0.2
