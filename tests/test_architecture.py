@@ -176,3 +176,59 @@ def test_the_checker_finds_every_kind_of_fault(tmp_path):
     assert "pkg/low.py:4: low imports high.thing inside a function" in deferred
     assert "sub/inner.py:8: sub.inner imports sub.top" in deferred
     assert "json" not in deferred and "numpy" not in deferred
+
+
+# --------------------------------------------------------------------------- the patch guard
+
+
+def _probe(tmp_path, monkeypatch, name: str, source: str):
+    """A module ``spectramesh._probe_<name>`` run from a file (the guard reads its source)."""
+    import sys
+    import types
+
+    import spectramesh
+
+    full = f"spectramesh._probe_{name}"
+    path = tmp_path / f"_probe_{name}.py"
+    path.write_text(textwrap.dedent(source))
+    mod = types.ModuleType(full)
+    mod.__file__ = str(path)
+    monkeypatch.setitem(sys.modules, full, mod)
+    monkeypatch.setattr(spectramesh, f"_probe_{name}", mod, raising=False)
+    exec(compile(path.read_text(), str(path), "exec"), vars(mod))
+    return mod
+
+
+def test_the_patch_guard_finds_a_binding_the_patch_misses(tmp_path, monkeypatch):
+    import conftest
+
+    a = _probe(tmp_path, monkeypatch, "a", "def f():\n    return 1\nLIMIT = 7\n")
+    b = _probe(tmp_path, monkeypatch, "b", """\
+        f = None  # set below, as ``from .a import f`` would
+        LIMIT = None
+
+        def caller():
+            return f() + LIMIT
+        """)
+    b.f, b.LIMIT = a.f, a.LIMIT
+    c = _probe(tmp_path, monkeypatch, "c", """\
+        f = None  # a re-export that nothing here calls
+        SEVEN = 7  # the same int object as LIMIT, under another name
+
+        def seven():
+            return SEVEN
+        """)
+    c.f = a.f
+
+    monkeypatch.setattr(a, "f", lambda: 2)
+    monkeypatch.setattr("spectramesh._probe_a.LIMIT", 8)
+    found = conftest._unpatched_callers()
+    assert len(found) == 2, found
+    assert found[0].startswith("tests/test_architecture.py:")
+    assert ("spectramesh._probe_a.f is also bound as spectramesh._probe_b.f, which calls it: "
+            "patch there") in found[0]
+    assert "spectramesh._probe_b.LIMIT" in found[1]
+
+    monkeypatch.setattr(b, "f", lambda: 2)  # patched where it is called too: clean
+    monkeypatch.setattr(b, "LIMIT", 8)
+    assert conftest._unpatched_callers() == []
