@@ -207,6 +207,7 @@ def _perturbed_decode(data, rel, monkeypatch):
     return out
 
 
+@pytest.mark.patch_local  # single-resolution streams: only codec.decoder decodes key-frames
 @pytest.mark.parametrize("mesh", ["bumpy", "icosphere"])
 def test_decoding_survives_key_frame_perturbation(mesh, monkeypatch):
     if mesh == "bumpy":

@@ -86,6 +86,7 @@ def test_resolve_limits():
         resolve_limits(max_vertices=-1)
 
 
+@pytest.mark.patch_local  # a single-resolution bomb: the decoder's own connectivity and basis
 def test_bomb_is_refused_by_default_before_any_expensive_step(small_stream, monkeypatch):
     """The issue's bomb, scaled up: a 500 x 500 grid's count of vertices and one
     cluster of 1000 bases, in a few KB. Refused from PARAMS and CLUSTERS alone: the
