@@ -8,6 +8,7 @@ import scipy.sparse as sp
 
 from spectramesh.errors import FaceIndexError, InputError, NonFiniteError
 from spectramesh.geometry import cotmatrix, massmatrix, vertex_areas
+from spectramesh.geometry.gradients import cross, doublearea, doublearea_normals
 from spectramesh.samples import synthetic
 
 
@@ -168,3 +169,24 @@ def test_bad_input_raises():
         cotmatrix(V[:, :2], F)
     with pytest.raises(InputError):
         massmatrix(V, F, "lumped")
+
+
+def test_doublearea_is_the_np_cross_formula_bit_for_bit():
+    """The one home of the triangle areas gives the bits of the expressions it replaced
+    (``np.cross`` then the norm): they feed encoded bytes."""
+    rng = np.random.default_rng(3)
+    for scale in (1e-7, 1.0, 1e6):
+        V = np.round(rng.normal(size=(60, 3)) * scale, 3)
+        F = rng.integers(0, 60, size=(200, 3))
+        F[:20, 1] = F[:20, 0]  # zero-area triangles
+        P0, P1, P2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+        N = np.cross(P1 - P0, P2 - P0)
+        assert doublearea_normals(V, F).tobytes() == N.tobytes()
+        assert cross(P1 - P0, P2 - P0).tobytes() == N.tobytes()
+        assert doublearea(V, F).tobytes() == np.linalg.norm(N, axis=1).tobytes()
+        assert (0.5 * doublearea(V, F)).tobytes() == _triangle_areas(V, F).tobytes()
+    X = rng.normal(size=(4, 60, 3))
+    stacked = doublearea(X, F)
+    assert stacked.shape == (4, 200)
+    for f in range(4):
+        assert stacked[f].tobytes() == doublearea(X[f], F).tobytes()

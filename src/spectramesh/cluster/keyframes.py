@@ -12,7 +12,7 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from ..geometry.cholesky import SPDSolver
-from ..geometry.gradients import _cross
+from ..geometry.gradients import cross
 from ..geometry.rigid import apply_rigid, rigid_transform
 from .kmedoids import Clustering
 
@@ -70,8 +70,8 @@ def _lengths(X: np.ndarray, edges: np.ndarray) -> np.ndarray:
 def _hinge_vectors(X, hinges):
     xi, xj, xk, xl = (X[..., hinges[:, c], :] for c in range(4))
     E = xj - xi
-    N1 = _cross(E, xk - xi)
-    N2 = _cross(xi - xj, xl - xj)
+    N1 = cross(E, xk - xi)
+    N2 = cross(xi - xj, xl - xj)
     return xi, xj, xk, xl, E, N1, N2
 
 
@@ -79,7 +79,7 @@ def _dihedrals(X: np.ndarray, hinges: np.ndarray, tiny: float) -> np.ndarray:
     """Signed angle between the two face normals about the edge, in (-pi, pi]."""
     _, _, _, _, E, N1, N2 = _hinge_vectors(X, hinges)
     e = E / _safe(np.linalg.norm(E, axis=-1, keepdims=True), tiny)
-    s = np.einsum("...i,...i->...", _cross(N1, N2), e)
+    s = np.einsum("...i,...i->...", cross(N1, N2), e)
     c = np.einsum("...i,...i->...", N1, N2)
     return np.arctan2(s, c)
 

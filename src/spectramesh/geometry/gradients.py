@@ -1,4 +1,7 @@
-"""Per-triangle frames, deformation gradients and the gradient operator of a mesh.
+"""Per-triangle quantities of a mesh: cross products, normals and (double) areas, frames,
+deformation gradients and the gradient operator.
+
+:func:`doublearea` is the one home of the triangle areas.
 
 These are the pieces of deformation transfer (Sumner & Popović 2004) in its Poisson
 form (Botsch et al. 2006): the source's deformation is described per triangle by a
@@ -14,7 +17,16 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 
-__all__ = ["deformation_gradients", "doublearea_normals", "grad", "triangle_frames"]
+__all__ = [
+    "cross",
+    "deformation_gradients",
+    "doublearea",
+    "doublearea_normals",
+    "grad",
+    "normal_columns",
+    "source_inverses",
+    "triangle_frames",
+]
 
 
 def _check(V, F) -> tuple[np.ndarray, np.ndarray]:
@@ -45,11 +57,44 @@ def doublearea_normals(V, F) -> np.ndarray:
     """
     V, F = _check(V, F)
     v0 = V[..., F[:, 0], :]
-    return _cross(V[..., F[:, 1], :] - v0, V[..., F[:, 2], :] - v0)
+    return cross(V[..., F[:, 1], :] - v0, V[..., F[:, 2], :] - v0)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (``np.cross`` is several times slower)."""
+def doublearea(V, F) -> np.ndarray:
+    """Return twice the area of every triangle (libigl's ``doublearea``).
+
+    The length of :func:`doublearea_normals`; NaN where a corner is not finite.
+
+    Parameters
+    ----------
+    V : (..., n, 3) array_like
+        Vertex positions; leading axes (frames) are kept.
+    F : (m, 3) array_like of int
+
+    Returns
+    -------
+    (..., m) float64
+        ``|(v1 - v0) x (v2 - v0)|``: halve it for the areas (``0.5 * doublearea(V, F)``,
+        exact).
+    """
+    return np.linalg.norm(doublearea_normals(V, F), axis=-1)
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Return the cross product over the last axis.
+
+    The same arithmetic as ``np.cross`` (one product minus one product per component,
+    bit for bit), several times faster.
+
+    Parameters
+    ----------
+    a, b : (..., 3) np.ndarray
+        Broadcast against each other.
+
+    Returns
+    -------
+    (..., 3) float64
+    """
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
@@ -57,9 +102,22 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _normal_columns(e1: np.ndarray, e2: np.ndarray, eps: float = 0.0) -> np.ndarray:
-    """``n / sqrt(|n| + eps)`` with ``n = e1 x e2``; zero where that is 0/0."""
-    n = _cross(e1, e2)
+def normal_columns(e1: np.ndarray, e2: np.ndarray, eps: float = 0.0) -> np.ndarray:
+    """Return the normal column of :func:`triangle_frames`: ``n / sqrt(|n| + eps)``.
+
+    Parameters
+    ----------
+    e1, e2 : (..., 3) np.ndarray
+        The triangles' edges ``v1 - v0`` and ``v2 - v0``.
+    eps : float
+        Added to ``|n|`` under the square root.
+
+    Returns
+    -------
+    (..., 3) float64
+        ``n / sqrt(|n| + eps)`` with ``n = e1 x e2``; zero where that is 0/0.
+    """
+    n = cross(e1, e2)
     denom = np.sqrt(np.sqrt(np.einsum("...i,...i->...", n, n)) + eps)[..., None]
     return np.divide(n, denom, out=np.zeros_like(n), where=denom > 0)
 
@@ -87,11 +145,31 @@ def triangle_frames(V, F, *, eps: float = 0.0) -> np.ndarray:
     v0 = V[..., F[:, 0], :]
     e1 = V[..., F[:, 1], :] - v0
     e2 = V[..., F[:, 2], :] - v0
-    return np.stack([e1, e2, _normal_columns(e1, e2, eps)], axis=-1)
+    return np.stack([e1, e2, normal_columns(e1, e2, eps)], axis=-1)
 
 
-def _source_inverses(S: np.ndarray, F: np.ndarray, rel_eps: float):
-    """``E_S (m,3,3)``, ``(E_S E_S^T + delta I)^{-1} (m,3,3)`` and ``delta``."""
+def source_inverses(S: np.ndarray, F: np.ndarray, rel_eps: float
+                    ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Return the source's half of :func:`deformation_gradients`.
+
+    Parameters
+    ----------
+    S : (n, 3) float64
+        The source at rest.
+    F : (m, 3) int64
+    rel_eps : float
+        Relative Tikhonov weight (see :func:`deformation_gradients`).
+
+    Returns
+    -------
+    Es : (m, 3, 3) float64
+        The :func:`triangle_frames` of ``S``.
+    Ainv : (m, 3, 3) float64
+        ``(E_S E_S^T + delta I)^{-1}``.
+    delta : float
+        ``rel_eps`` times the mean squared edge length of ``S`` (``rel_eps`` when that
+        is zero).
+    """
     Es = triangle_frames(S, F)
     e = S[F[:, [1, 2, 0]]] - S[F]
     scale = float(np.mean(np.einsum("mij,mij->mi", e, e))) if F.shape[0] else 0.0
@@ -129,7 +207,7 @@ def deformation_gradients(S, D, F, *, rel_eps: float = 1e-12) -> np.ndarray:
     D, _ = _check(D, F)
     if S.ndim != 2 or D.shape[-2:] != S.shape:
         raise InputError(f"S must be (n, 3) and D (..., n, 3) alike; got {S.shape}, {D.shape}")
-    Es, Ainv, delta = _source_inverses(S, F, rel_eps)
+    Es, Ainv, delta = source_inverses(S, F, rel_eps)
     Ed = triangle_frames(D, F)
     B = np.matmul(Ed, np.swapaxes(Es, -1, -2)) + delta * np.eye(3)
     return np.matmul(B, Ainv)
@@ -166,15 +244,15 @@ def grad(V, F, *, min_area: float = 0.0) -> tuple[sp.csr_matrix, np.ndarray]:
         raise InputError(f"V must have shape (n, 3), got {V.shape}")
     n, m = V.shape[0], F.shape[0]
     P = V[F]                                                   # (m, 3, 3): corner, xyz
-    N = _cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    dbl = np.linalg.norm(N, axis=1)
+    N = doublearea_normals(V, F)
+    dbl = np.linalg.norm(N, axis=1)                            # doublearea(V, F)
     ok = dbl > 2.0 * min_area
     safe = np.where(ok, dbl, 1.0)
     nhat = N / safe[:, None]
     # Gradient of the hat function of corner i: (nhat x e_i) / (2 A), e_i the edge
     # opposite i, oriented counter-clockwise (from corner i+1 to corner i+2).
     e = P[:, [2, 0, 1]] - P[:, [1, 2, 0]]                      # (m, 3, 3)
-    g = _cross(nhat[:, None, :], e) / safe[:, None, None]
+    g = cross(nhat[:, None, :], e) / safe[:, None, None]
     g[~ok] = 0.0
     rows = (3 * np.arange(m)[:, None, None] + np.arange(3)[None, None, :])  # (m, 1, 3)
     rows = np.broadcast_to(rows, (m, 3, 3))

@@ -27,8 +27,9 @@ import scipy.sparse as sp
 
 from ..animation import validate
 from ..errors import InputError
+from .gradients import doublearea
 
-__all__ = ["cotmatrix", "massmatrix", "vertex_areas", "COT_EPS", "MIN_MASS"]
+__all__ = ["cotmatrix", "massmatrix", "validate_mesh", "vertex_areas", "COT_EPS", "MIN_MASS"]
 
 #: Default sliver floor of :func:`cotmatrix`: cotangents are bounded by ``1 / COT_EPS``.
 COT_EPS = 1e-6
@@ -36,8 +37,27 @@ COT_EPS = 1e-6
 MIN_MASS = 1e-8
 
 
-def _mesh(V, F) -> tuple[np.ndarray, np.ndarray]:
-    """Validate one mesh; return ``V (n,3) float64`` and ``F (m,3) int64``."""
+def validate_mesh(V, F) -> tuple[np.ndarray, np.ndarray]:
+    """Validate one mesh, as :func:`cotmatrix` and :func:`massmatrix` do.
+
+    Parameters
+    ----------
+    V : (n, 3) array_like of float
+        Vertex positions (finite).
+    F : (m, 3) array_like of int
+        Triangles, 0-based.
+
+    Returns
+    -------
+    V : (n, 3) float64
+    F : (m, 3) int64
+
+    Raises
+    ------
+    InputError
+        (subclasses) for malformed arrays, several frames, NaN/Inf positions or bad face
+        indices (see :func:`spectramesh.animation.validate`).
+    """
     X, F = validate(V, F)
     if X.shape[0] != 1:
         raise InputError(f"expected one mesh, V (n,3), got vertices of shape {X.shape}")
@@ -55,7 +75,7 @@ def _triangle_terms(V: np.ndarray, F: np.ndarray, eps: float):
     P0, P1, P2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     # Edge opposite corner c, oriented around the triangle (they sum to zero).
     e0, e1, e2 = P2 - P1, P0 - P2, P1 - P0
-    dbl_area = np.linalg.norm(np.cross(e2, -e1), axis=1)
+    dbl_area = doublearea(V, F)  # |e2 x -e1|, the same bits
     # Edges leaving corner 0 are e2 and -e1, so the corner-0 dot product is -e1.e2, etc.
     dots = -np.stack(
         [np.einsum("ij,ij->i", e1, e2), np.einsum("ij,ij->i", e2, e0),
@@ -98,7 +118,7 @@ def cotmatrix(V, F, *, eps: float = COT_EPS) -> sp.csr_matrix:
     InputError
         (subclasses) for malformed arrays, NaN/Inf positions or bad face indices.
     """
-    V, F = _mesh(V, F)
+    V, F = validate_mesh(V, F)
     n = V.shape[0]
     dots, _, den, _ = _triangle_terms(V, F, float(eps))
     # Half the cotangent at corner c weighs the edge opposite c: (F[:, c+1], F[:, c+2]).
@@ -140,7 +160,7 @@ def vertex_areas(V, F, kind: str = "voronoi", *, eps: float = COT_EPS) -> np.nda
     eps : float, optional
         The sliver floor of :func:`cotmatrix`.
     """
-    V, F = _mesh(V, F)
+    V, F = validate_mesh(V, F)
     n = V.shape[0]
     dots, dbl_area, den, sq = _triangle_terms(V, F, float(eps))
     area = 0.5 * dbl_area

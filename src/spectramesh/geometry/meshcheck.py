@@ -7,6 +7,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import FaceIndexError, InputError
+from .gradients import doublearea
 
 
 def _as_mesh(V, F) -> tuple[np.ndarray, np.ndarray]:
@@ -80,8 +81,7 @@ def mesh_report(V, F, area_tol: float = 1e-14) -> dict:
 
     dup_index = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])
     with np.errstate(invalid="ignore", over="ignore"):
-        cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-        area = 0.5 * np.linalg.norm(cross, axis=1)
+        area = 0.5 * doublearea(V, F)
     degenerate = dup_index | ~(area > area_tol * diag * diag)
     sorted_faces = np.sort(F, axis=1)
     n_distinct = np.unique(sorted_faces, axis=0).shape[0] if m else 0

@@ -73,9 +73,9 @@ from scipy.sparse.csgraph import connected_components
 from threadpoolctl import threadpool_limits
 
 from ..errors import UsageError
-from ..geometry.laplacian import COT_EPS, MIN_MASS, _mesh, cotmatrix, massmatrix
+from ..geometry.laplacian import COT_EPS, MIN_MASS, cotmatrix, massmatrix, validate_mesh
 from . import slicing
-from .slicing import _slices
+from .slicing import slice_blocks
 from .solvers import SOLVERS, EigenSolverError, Problem, count_below, probe_vectors, solve_arpack
 
 __all__ = [
@@ -83,7 +83,9 @@ __all__ = [
     "METHODS",
     "EigenSolverError",
     "SpectralBasis",
+    "cluster_bounds",
     "manifold_harmonics",
+    "orient_clusters",
     "probe_vectors",
 ]
 
@@ -131,7 +133,7 @@ def _rayleigh_ritz(p: Problem, Y: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray
 
 def _split(lam_pos, kp, rtol, atol):
     """Cluster bounds of the positive pairs and the end of the ``kp``-th pair's cluster."""
-    bounds = _clusters(lam_pos, rtol, atol)
+    bounds = cluster_bounds(lam_pos, rtol, atol)
     end = int(bounds[np.searchsorted(bounds, kp - 1, side="right")]) if kp else 0
     return bounds, end
 
@@ -162,15 +164,51 @@ def _complete(p, Y, Z, kp, rtol, atol, *, checked):
     raise EigenSolverError("the eigenpairs stay incomplete after repeated repairs")
 
 
-def _clusters(lam: np.ndarray, rtol: float, atol: float) -> np.ndarray:
-    """Start index of each cluster of ascending ``lam``, followed by ``len(lam)``."""
+def cluster_bounds(lam: np.ndarray, rtol: float, atol: float) -> np.ndarray:
+    """Return the bounds of the clusters of (numerically) repeated eigenvalues.
+
+    Consecutive eigenvalues are in one cluster while their gap is at most
+    ``rtol * |lam[i+1]| + atol``.
+
+    Parameters
+    ----------
+    lam : (k,) float64
+        Ascending eigenvalues.
+    rtol, atol : float
+        Relative and absolute gap below which two eigenvalues are one cluster.
+
+    Returns
+    -------
+    (c + 1,) int64
+        The start index of each of the ``c`` clusters, followed by ``k``.
+    """
     gap = np.diff(lam)
     split = gap > rtol * np.abs(lam[1:]) + atol
     return np.concatenate([[0], np.flatnonzero(split) + 1, [lam.size]])
 
 
-def _orient(p: Problem, U: np.ndarray, bounds: np.ndarray) -> float:
-    """Rotate each cluster of ``U`` in place onto the probes; return the smallest margin."""
+def orient_clusters(p: Problem, U: np.ndarray, bounds: np.ndarray) -> float:
+    """Make the basis canonical: rotate each cluster of ``U``, in place, onto the probes.
+
+    A single vector gets the sign that makes its product with the first probe positive;
+    a cluster of ``s`` vectors is rotated by the polar factor of its products with the
+    first ``s`` probes (:func:`~spectramesh.spectral.solvers.probe_vectors`).
+
+    Parameters
+    ----------
+    p : Problem
+        The problem ``U`` solves (its masses ``m (n,)`` and vertex ids ``ids (n,)``).
+    U : (n, k) float64
+        M-orthonormal vectors, modified in place (a view is fine).
+    bounds : (c + 1,) int64
+        The clusters of ``U``'s columns (:func:`cluster_bounds`).
+
+    Returns
+    -------
+    float
+        The smallest margin of the rule (the decision's distance to a tie, relative to
+        the products' typical size); ``inf`` without vectors.
+    """
     size = np.diff(bounds)
     if size.size == 0:
         return np.inf
@@ -206,7 +244,7 @@ class _Result:
 
 
 def _compute(V, F, k, *, mass, method, rtol, eps, min_mass) -> _Result:
-    V, F = _mesh(V, F)
+    V, F = validate_mesh(V, F)
     n = V.shape[0]
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
         raise UsageError(f"k must be a positive integer, got {k!r}")
@@ -258,7 +296,7 @@ def _compute(V, F, k, *, mass, method, rtol, eps, min_mass) -> _Result:
             if meth == "slices":
                 try:
                     # Complete by inertia, Rayleigh-Ritz refined: no _complete needed.
-                    lam_pos, Upos = _slices(p, nev, Z)  # the vectors in blocks
+                    lam_pos, Upos = slice_blocks(p, nev, Z)  # the vectors in blocks
                     bounds, end = _split(lam_pos, kp, rtol, atol)
                 except EigenSolverError:
                     if method != "auto":
@@ -287,7 +325,7 @@ def _compute(V, F, k, *, mass, method, rtol, eps, min_mass) -> _Result:
             U_act[:, col:col + w] = blk[:, :w]
             col += w
         del Upos
-        margin = _orient(p, U_act[:, c:], bounds) if end else np.inf  # in place (a view)
+        margin = orient_clusters(p, U_act[:, c:], bounds) if end else np.inf  # in place (a view)
         if na < n:
             U[ids] = U_act
     evals = np.concatenate([np.zeros(c), lam_pos[:end]])

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
-from ..geometry.laplacian import _mesh, cotmatrix, massmatrix
+from ..geometry.laplacian import cotmatrix, massmatrix, validate_mesh
 from .basis import SpectralBasis
 from .solvers import probe_vectors
 
@@ -33,7 +33,7 @@ def reference_eigsh(V, F, k: int, *, mass: str = "voronoi") -> tuple[np.ndarray,
     precision), a fixed start vector, SuperLU factor made by ``eigsh``. Returns ascending
     ``evals (k,)`` and M-orthonormal ``U (n,k)``, the null space included.
     """
-    V, F = _mesh(V, F)
+    V, F = validate_mesh(V, F)
     S = (-cotmatrix(V, F)).tocsc()
     M = massmatrix(V, F, mass).tocsc()
     sigma = -1e-2 * 4.0 * np.pi / float(M.diagonal().sum())
@@ -117,7 +117,7 @@ def compare(V, F, k: int, *, mass: str = "voronoi", method: str = "auto",
         factor storage; the reference's is None unless ``reference_memory``),
         ``threads`` (1). Timed runs are never traced (tracing slows allocation).
     """
-    V, F = _mesh(V, F)
+    V, F = validate_mesh(V, F)
     out = {"n": int(V.shape[0]), "k": int(k), "method": method, "threads": 1}
 
     def fast():

@@ -58,7 +58,7 @@ import scipy.sparse.linalg as spla
 
 from .solvers import EigenSolverError, Problem, probe_vectors
 
-__all__ = ["BLOCKS", "LOSS", "OVERLAP", "REORTH", "SLICE", "TOL", "solve_slices"]
+__all__ = ["BLOCKS", "LOSS", "OVERLAP", "REORTH", "SLICE", "TOL", "slice_blocks", "solve_slices"]
 
 #: Eigenpairs per slice (by Weyl's law).
 SLICE = 60
@@ -348,8 +348,33 @@ def _refine(p: Problem, Z, Y, prev):
     return lam, Y @ W
 
 
-def _slices(p: Problem, nev: int, Z: np.ndarray):
-    """The slices' refined eigenpairs: ``(lam (r,), [Y_0, Y_1, ...])`` ascending."""
+def slice_blocks(p: Problem, nev: int, Z: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Return the slices' refined eigenpairs, the vectors in one block per slice.
+
+    :func:`solve_slices` without the concatenation (which a large basis cannot afford
+    twice).
+
+    Parameters
+    ----------
+    p : Problem
+    nev : int
+        Eigenpairs wanted (off the null space).
+    Z : (n, c) array
+        M-orthonormal basis of the null space (``c`` may be 0).
+
+    Returns
+    -------
+    lam : (r,) float64
+        Ascending, ``r >= nev``.
+    blocks : list of (n, r_i) float64
+        The M-orthonormal vectors of ``lam``, in order, ``sum(r_i) = r``: one block per
+        slice (one block in all where the refinement reordered the eigenvalues).
+
+    Raises
+    ------
+    EigenSolverError
+        When a slice cannot meet its count.
+    """
     c = Z.shape[1]
     target = c + int(nev)
     y = 0.5 * SLICE * p.scale
@@ -472,5 +497,5 @@ def solve_slices(p: Problem, nev: int, Z: np.ndarray | None = None
     EigenSolverError
         When a slice cannot meet its count.
     """
-    lam, blocks = _slices(p, nev, np.zeros((p.n, 0)) if Z is None else Z)
+    lam, blocks = slice_blocks(p, nev, np.zeros((p.n, 0)) if Z is None else Z)
     return lam, (np.concatenate(blocks, axis=1) if blocks else np.zeros((p.n, 0)))

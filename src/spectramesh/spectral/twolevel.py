@@ -23,7 +23,7 @@ from threadpoolctl import threadpool_limits
 from ..errors import UsageError
 from ..geometry.laplacian import cotmatrix, massmatrix
 from ..geometry.prolongation import ghost_correspondence
-from .basis import CLUSTER_RTOL, SpectralBasis, _clusters, _orient
+from .basis import CLUSTER_RTOL, SpectralBasis, cluster_bounds, orient_clusters
 from .solvers import Problem
 
 __all__ = ["ghost_ritz_basis"]
@@ -76,12 +76,12 @@ def ghost_ritz_basis(V, F, kept, ghost_faces, k: int, *, oversample: float = 1.3
         U = Y @ W
         lam = np.maximum(lam, 0.0)
         scale = float(np.median(S.diagonal() / np.maximum(m, 1e-300)))
-        bounds = _clusters(lam, CLUSTER_RTOL, 64 * np.finfo(np.float64).eps * scale)
+        bounds = cluster_bounds(lam, CLUSTER_RTOL, 64 * np.finfo(np.float64).eps * scale)
         active = np.abs(S).sum(axis=1).A1 > 0
         ids = np.flatnonzero(active)
         p = Problem(S=S[ids][:, ids], m=m[ids], ids=ids, scale=1.0)
         Ua = U[ids]
-        _orient(p, Ua, bounds)
+        orient_clusters(p, Ua, bounds)
         U[ids] = Ua
     return lam, U
 
@@ -106,7 +106,7 @@ class TwoLevelBasis(SpectralBasis):
         self.mass = massmatrix(V, F, mass).diagonal()
         self.k = int(U.shape[1])
         self.k_requested = int(k)
-        self.clusters = _clusters(lam, CLUSTER_RTOL, 0.0)
+        self.clusters = cluster_bounds(lam, CLUSTER_RTOL, 0.0)
         self.n_components = int(np.count_nonzero(lam <= 1e-12 * max(lam.max(), 1.0)))
         self.margin = float("nan")
         self.active = np.abs(cotmatrix(V, F)).sum(axis=1).A1 > 0

@@ -37,7 +37,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import InputError
 from ..geometry.cholesky import SPDSolver
-from ..geometry.gradients import _normal_columns, _source_inverses, grad
+from ..geometry.gradients import grad, normal_columns, source_inverses
 from ..geometry.laplacian import COT_EPS
 
 __all__ = ["DeformationTransfer", "deformation_transfer", "reimpose_low_frequencies"]
@@ -161,7 +161,7 @@ class DeformationTransfer:
         # edge columns of E_t are linear in P, so that part of G^T W q folds into one
         # sparse (n, n) matrix; only the normal column is computed per frame.
         Pt = (G @ self.K).reshape(m, 3, 3)
-        Es, Ainv, delta = _source_inverses(self.S0, self.F, self.rel_eps)
+        Es, Ainv, delta = source_inverses(self.S0, self.F, self.rel_eps)
         PA = np.matmul(Pt, Ainv)
         Z = np.matmul(PA, Es)                                              # (m, 3, 3)
         rows = np.broadcast_to((3 * np.arange(m))[:, None, None] + np.arange(3)[None, :, None],
@@ -231,7 +231,7 @@ class DeformationTransfer:
         P2 = P.transpose(1, 0, 2).reshape(n, 3 * nf)
         Pt = P2.reshape(n, nf, 3)
         v0 = Pt[self.F[:, 0]]
-        e3 = _normal_columns(Pt[self.F[:, 1]] - v0, Pt[self.F[:, 2]] - v0)   # (m, nf, 3)
+        e3 = normal_columns(Pt[self.F[:, 1]] - v0, Pt[self.F[:, 2]] - v0)   # (m, nf, 3)
         b = (self._A_lin @ P2 + self._GtW_nrm @ np.repeat(e3.reshape(-1, 3 * nf), 3, axis=0)
              + np.tile(self._b0, (1, nf)))
         x = np.zeros((n, 3 * nf))

@@ -31,7 +31,7 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from ..geometry.cholesky import SPDSolver
-from ..geometry.gradients import _source_inverses, grad, triangle_frames
+from ..geometry.gradients import doublearea_normals, grad, source_inverses, triangle_frames
 from ..geometry.laplacian import COT_EPS
 from ..geometry.prolongation import Correspondence
 
@@ -134,19 +134,19 @@ class DetailTransfer:
             raise InputError(f"the ghost at rest must have shape ({self.kept.size}, 3), "
                              f"got {S.shape}")
         self.rest = S
-        self._Es, self._Ainv, self._delta = _source_inverses(S, self.Fg, self._rel_eps)
+        self._Es, self._Ainv, self._delta = source_inverses(S, self.Fg, self._rel_eps)
         self._K_minus_PS0 = self.K - self.corr.P @ S
         # A ghost triangle that is a sliver at rest (coding noise can make one), or that
         # faces away from the full triangle that follows it, has no gradient to trust:
         # those full triangles follow the prior x0's gradient instead.
         a, b, c = (S[self.Fg[:, i]] for i in range(3))
-        ng = np.cross(b - a, c - a)
+        ng = doublearea_normals(S, self.Fg)
         l2 = np.max([((b - a) ** 2).sum(1), ((c - b) ** 2).sum(1), ((a - c) ** 2).sum(1)],
                     axis=0)
         quality = np.divide(np.linalg.norm(ng, axis=1), l2, out=np.zeros(len(l2)),
                             where=l2 > 0)
         K, F = self.K, self.F
-        nK = np.cross(K[F[:, 1]] - K[F[:, 0]], K[F[:, 2]] - K[F[:, 0]])
+        nK = doublearea_normals(K, F)
         g = np.maximum(self._map, 0)
         agree = np.einsum("ij,ij->i", nK, ng[g]) > 0
         self._bad = self._lost | (quality[g] < MIN_QUALITY) | ~agree
