@@ -1,4 +1,4 @@
-"""Rigid alignment and motion coding (spectramesh.geometry.rigid)."""
+"""Rigid alignment (spectramesh.geometry.rigid) and motion coding (spectramesh.coding.motion)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from spectramesh.coding.motion import decode_motion, encode_motion
 from spectramesh.errors import (
     CorruptStreamError,
     InputError,
@@ -15,8 +16,6 @@ from spectramesh.errors import (
 from spectramesh.geometry.rigid import (
     align_frames,
     apply_rigid,
-    decode_motion,
-    encode_motion,
     quaternion_to_rotation,
     rigid_alignment,
     rigid_transform,

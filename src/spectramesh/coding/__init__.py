@@ -4,6 +4,7 @@
 - :mod:`.coefficients`: one cluster's spectral coefficient tracks (quantise, predict, code).
 - :mod:`.keyframes`: the static mesh coder of the key-frames.
 - :mod:`.connectivity`: the triangle list.
+- :mod:`.motion`: the rigid motion of every frame.
 
 Submodules are imported on use (``from spectramesh.coding import entropy``), so importing
 the package stays cheap.

@@ -1,4 +1,4 @@
-"""Rigid alignment of frames (Chen et al. 3.1.1) and the coding of the global motion.
+"""Rigid alignment of frames (Chen et al. 3.1.1): the global motion and quaternions.
 
 Convention (column vectors, as the paper's eq. 1): the motion ``(R_f, t_f)`` of frame ``f``
 maps the reference onto that frame,
@@ -10,14 +10,8 @@ the aligned frame ``aligned_f = (X_f - t_f) @ R_f`` (:func:`align_frames`); putt
 back is ``X_f = aligned_f @ R_f.T + t_f`` (:func:`apply_rigid`). The two are inverses up
 to floating-point rounding.
 
-Motion coding: a rotation becomes a unit quaternion coded "smallest three" (the index of
-its largest-magnitude component, made positive, and the other three quantised uniformly
-on ``[-1/sqrt 2, 1/sqrt 2]``); a translation is quantised with a uniform step. Integers
-are delta-coded over time as zigzag varints. Dequantisation uses only ``+ * /`` and
-``sqrt`` (correctly rounded in IEEE 754), with every sum written out in a fixed order, so
-the decoder's rotations are bit-identical to the encoder's on every machine; it does not
-go through :mod:`scipy.spatial.transform`, whose implementation may change between
-versions.
+:func:`quaternion_to_rotation` writes its arithmetic out in a fixed order, so that the
+coded motion (:mod:`spectramesh.coding.motion`) decodes to the same bits on every machine.
 """
 
 from __future__ import annotations
@@ -25,24 +19,17 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..bitstream.primitives import ByteReader, ByteWriter
-from ..errors import CorruptStreamError, InputError
+from ..errors import InputError
 
 __all__ = [
     "align_frames",
     "apply_rigid",
-    "decode_motion",
-    "encode_motion",
+    "motion_arrays",
     "quaternion_to_rotation",
     "rigid_alignment",
     "rigid_transform",
     "rotation_to_quaternion",
 ]
-
-# Translation integers stay below 2**52 so that q * step is exact in float64 arithmetic.
-_MAX_TRANS_INT = 1 << 52
-_SQRT2 = float(np.sqrt(2.0))
-
 
 # --------------------------------------------------------------------------- alignment
 
@@ -149,7 +136,26 @@ def rigid_alignment(X, reference, weights=None) -> tuple[np.ndarray, np.ndarray]
     return _kabsch(A, X, _as_weights(weights, A.shape[0]))
 
 
-def _motion_arrays(R, t):
+def motion_arrays(R, t) -> tuple[np.ndarray, np.ndarray]:
+    """Return the rigid motion ``R, t`` as float64 arrays of matching shapes.
+
+    Parameters
+    ----------
+    R : (F, 3, 3) or (3, 3) array_like
+        Rotations.
+    t : (F, 3) or (3,) array_like
+        Translations.
+
+    Returns
+    -------
+    R : (F, 3, 3) or (3, 3) float64
+    t : (F, 3) or (3,) float64
+
+    Raises
+    ------
+    InputError
+        When the shapes do not match.
+    """
     R = np.asarray(R, dtype=np.float64)
     t = np.asarray(t, dtype=np.float64)
     if R.shape[-2:] != (3, 3) or t.shape[-1:] != (3,) or R.shape[:-2] != t.shape[:-1]:
@@ -171,7 +177,7 @@ def align_frames(X, R, t) -> np.ndarray:
     (F, V, 3) or (V, 3) float64
         The inverse of :func:`apply_rigid`.
     """
-    R, t = _motion_arrays(R, t)
+    R, t = motion_arrays(R, t)
     X = np.asarray(X, dtype=np.float64)
     return np.matmul(X - t[..., None, :], R)
 
@@ -190,7 +196,7 @@ def apply_rigid(Y, R, t) -> np.ndarray:
     (F, V, 3) or (V, 3) float64
         The inverse of :func:`align_frames`.
     """
-    R, t = _motion_arrays(R, t)
+    R, t = motion_arrays(R, t)
     Y = np.asarray(Y, dtype=np.float64)
     return np.matmul(Y, np.swapaxes(R, -1, -2)) + t[..., None, :]
 
@@ -261,186 +267,3 @@ def quaternion_to_rotation(q) -> np.ndarray:
     R[..., 2, 1] = 2.0 * (y * z + w * x)
     R[..., 2, 2] = 1.0 - 2.0 * (x * x + y * y)
     return R
-
-
-# --------------------------------------------------------------------------- motion coding
-
-
-def _rot_scale(rot_bits: int) -> tuple[int, float]:
-    qmax = (1 << (rot_bits - 1)) - 1
-    return qmax, qmax * _SQRT2
-
-
-def _dequantise_rotation(idx: np.ndarray, ints: np.ndarray, rot_bits: int) -> np.ndarray:
-    """Rotations ``(F, 3, 3)`` from smallest-three integers; shared by encoder and decoder."""
-    _, scale = _rot_scale(rot_bits)
-    c = ints.astype(np.float64) / scale                  # (F, 3)
-    rest = (c[:, 0] * c[:, 0] + c[:, 1] * c[:, 1]) + c[:, 2] * c[:, 2]
-    largest = np.sqrt(np.maximum(0.0, 1.0 - rest))
-    q = np.empty((idx.shape[0], 4))
-    for k in range(4):  # four components, not a loop over data
-        others = [j for j in range(4) if j != k]
-        sel = idx == k
-        q[sel, k] = largest[sel]
-        q[np.ix_(sel, others)] = c[sel]
-    return quaternion_to_rotation(q)
-
-
-def encode_motion(R, t, *, rot_bits: int = 16, trans_step: float):
-    """Quantise and code the rigid motion of every frame.
-
-    Parameters
-    ----------
-    R : (F, 3, 3) array_like
-        Rotations (``det = +1``), as :func:`rigid_alignment` returns them.
-    t : (F, 3) array_like
-        Translations.
-    rot_bits : int
-        Bits per quantised quaternion component, 4 to 24. At 16 bits the rotation error
-        is below ~4e-5 rad.
-    trans_step : float
-        Quantisation step of the translation (same unit as the vertices); the error per
-        component is at most ``trans_step / 2``.
-
-    Returns
-    -------
-    data : bytes
-        ``u8 rot_bits, f64 trans_step``, then per frame four svarints of rotation (the
-        first carries the dropped component's index in its two low bits) and three
-        svarints of translation; every integer is the difference to the previous
-        frame's (rotation: when the dropped index is unchanged), the first frame's
-        the value itself. Typically 5–10 bytes a frame for smooth motion.
-    R_hat : (F, 3, 3) float64
-        The rotations the decoder will produce (bit-identical).
-    t_hat : (F, 3) float64
-        The translations the decoder will produce (bit-identical).
-
-    Notes
-    -----
-    For a closed loop, remove the motion with ``R_hat, t_hat`` (not ``R, t``) before
-    the rest of the encoder, so that the decoder's :func:`apply_rigid` puts back exactly
-    what was taken out.
-    """
-    R, t = _motion_arrays(R, t)
-    if R.ndim != 3:
-        raise InputError(f"R must have shape (F, 3, 3), got {R.shape}")
-    if not np.all(np.isfinite(t)):
-        raise InputError("t contains NaN or Inf")
-    rot_bits = int(rot_bits)
-    if not 4 <= rot_bits <= 24:
-        raise InputError(f"rot_bits must be in [4, 24], got {rot_bits}")
-    trans_step = float(trans_step)
-    if not np.isfinite(trans_step) or trans_step <= 0:
-        raise InputError(f"trans_step must be a positive number, got {trans_step}")
-    n = R.shape[0]
-
-    q = rotation_to_quaternion(R)                          # (F, 4), w >= 0
-    idx = np.argmax(np.abs(q), axis=1)
-    q *= np.where(q[np.arange(n), idx] < 0, -1.0, 1.0)[:, None]
-    keep = np.ones((n, 4), dtype=bool)
-    keep[np.arange(n), idx] = False
-    qmax, scale = _rot_scale(rot_bits)
-    rot_ints = np.clip(np.rint(q[keep].reshape(n, 3) * scale), -qmax, qmax).astype(np.int64)
-
-    qt = np.rint(t / trans_step)
-    if np.any(np.abs(qt) >= _MAX_TRANS_INT):
-        raise InputError("trans_step is too small for the translations' magnitude")
-    trans_ints = qt.astype(np.int64)
-
-    # Delta coding over time; rotations only while the dropped index stays the same.
-    rot_delta = rot_ints.copy()
-    same = np.zeros(n, dtype=bool)
-    same[1:] = idx[1:] == idx[:-1]
-    rot_delta[same] -= rot_ints[np.flatnonzero(same) - 1]
-    trans_delta = np.diff(trans_ints, axis=0, prepend=np.zeros((1, 3), dtype=np.int64))
-
-    w = ByteWriter().u8(rot_bits).f64(trans_step)
-    zz = np.where(rot_delta[:, 0] >= 0, 2 * rot_delta[:, 0], -2 * rot_delta[:, 0] - 1)
-    for f in range(n):  # per frame, a few bytes each
-        w.varint((int(zz[f]) << 2) | int(idx[f]))
-        w.svarint(int(rot_delta[f, 1])).svarint(int(rot_delta[f, 2]))
-        for c in range(3):
-            w.svarint(int(trans_delta[f, c]))
-
-    R_hat = _dequantise_rotation(idx, rot_ints, rot_bits)
-    t_hat = trans_ints.astype(np.float64) * trans_step
-    return w.getvalue(), R_hat, t_hat
-
-
-def decode_motion(data, n_frames: int, *, section: str = "MOTION",
-                  base_offset: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Decode the output of :func:`encode_motion`.
-
-    Parameters
-    ----------
-    data : bytes-like
-        Exactly the bytes :func:`encode_motion` returned.
-    n_frames : int
-        Number of frames coded.
-    section, base_offset : str, int
-        Name of the section and stream offset of ``data[0]``, quoted in errors.
-
-    Returns
-    -------
-    R_hat : (F, 3, 3) float64
-    t_hat : (F, 3) float64
-        Bit-identical to the encoder's ``R_hat, t_hat``.
-
-    Raises
-    ------
-    TruncatedStreamError
-        The bytes end early, or are fewer than the 6 per frame that any frame takes
-        (checked before anything is allocated).
-    CorruptStreamError
-        A value no valid encoder writes (``rot_bits`` out of range, a step that is not
-        positive or makes a translation overflow, an integer out of range, a
-        non-canonical varint).
-    TrailingBytesError
-        Bytes follow the last frame.
-    """
-    n = int(n_frames)
-    if n < 0:
-        raise CorruptStreamError(f"negative frame count {n}", section=section,
-                                 offset=base_offset)
-    r = ByteReader(data, section=section, base_offset=base_offset)
-    rot_bits = r.u8("rot_bits")
-    if not 4 <= rot_bits <= 24:
-        raise r.corrupt(f"rot_bits {rot_bits} outside [4, 24]", at=0)
-    trans_step = r.f64("trans_step")
-    if trans_step <= 0:
-        raise r.corrupt(f"trans_step {trans_step} is not positive", at=1)
-    qmax, _ = _rot_scale(rot_bits)
-    # Each frame takes at least 6 bytes: refuse impossible counts before allocating.
-    if n * 6 > r.remaining:
-        raise r.truncated(f"motion of {n} frames", n * 6)
-
-    idx = np.empty(n, dtype=np.int64)
-    rot_ints = np.empty((n, 3), dtype=np.int64)
-    trans_ints = np.empty((n, 3), dtype=np.int64)
-    prev_idx = -1
-    prev_rot = [0, 0, 0]
-    prev_t = [0, 0, 0]
-    tmax = _MAX_TRANS_INT - 1
-    for f in range(n):  # bounded by the bytes: each pass consumes at least 6
-        start = r.pos
-        head = r.varint(f"frame {f} rotation")
-        k = head & 3
-        z = head >> 2
-        d = [(z >> 1) if not z & 1 else -((z + 1) >> 1),
-             r.svarint(f"frame {f} rotation"), r.svarint(f"frame {f} rotation")]
-        cur = [p + v for p, v in zip(prev_rot, d, strict=True)] if k == prev_idx else d
-        if any(abs(v) > qmax for v in cur):
-            raise r.corrupt(f"frame {f}: rotation integer out of range", at=start)
-        cur_t = [p + r.svarint(f"frame {f} translation") for p in prev_t]
-        if any(abs(v) > tmax for v in cur_t):
-            raise r.corrupt(f"frame {f}: translation integer out of range", at=start)
-        idx[f] = k
-        rot_ints[f] = cur
-        trans_ints[f] = cur_t
-        prev_idx, prev_rot, prev_t = k, cur, cur_t
-    r.expect_end("motion")
-    with np.errstate(over="ignore", invalid="ignore"):
-        t_hat = trans_ints.astype(np.float64) * trans_step
-    if not np.isfinite(t_hat).all():
-        raise r.corrupt(f"trans_step {trans_step} makes a translation overflow", at=1)
-    return _dequantise_rotation(idx, rot_ints, rot_bits), t_hat
