@@ -42,6 +42,7 @@ class SPDSolver:
             self.backend = "empty"
             return
         try:
+            # defers cholespy: optional here, splu is the fallback where it is missing
             from cholespy import CholeskySolverD, MatrixType
 
             low = sp.tril(A).tocoo()

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import fast_simplification
 import numpy as np
 
 from ..errors import InputError, UsageError
@@ -76,8 +77,6 @@ def collapse_record(V: np.ndarray, F: np.ndarray, n_target: int, *,
     (c,2) int64
         ``(i0, i1)`` per collapse, in order: ``i1`` is merged into ``i0``.
     """
-    import fast_simplification
-
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     used = np.unique(F)

@@ -8,7 +8,9 @@ machine-precision tolerance -- in the same process, both with BLAS pinned to one
 
 from __future__ import annotations
 
+import argparse
 import gc
+import json
 import time
 import tracemalloc
 
@@ -150,9 +152,6 @@ def compare(V, F, k: int, *, mass: str = "voronoi", method: str = "auto",
 
 
 def _main() -> None:  # pragma: no cover - manual use: python -m spectramesh.spectral.bench
-    import argparse
-    import json
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("npz", help="a .npz with vertices (frames,n,3) and faces (m,3)")
     ap.add_argument("k", type=int, nargs="+")

@@ -149,6 +149,7 @@ def solve_arpack(p: Problem, nev: int, deflate: np.ndarray | None = None, *,
     Lanczos would crawl) and, on a second run, the pairs already found, so that copies of
     a repeated eigenvalue that a first run missed can be found.
     """
+    # defers cholespy: only this solver needs it (SPDSolver runs without it)
     from cholespy import CholeskySolverD, MatrixType
 
     # A shift slightly below 0 makes S - sigma M positive definite, so Cholesky applies.

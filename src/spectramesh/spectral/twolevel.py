@@ -23,6 +23,7 @@ from threadpoolctl import threadpool_limits
 from ..errors import UsageError
 from ..geometry.laplacian import cotmatrix, massmatrix
 from ..geometry.prolongation import ghost_correspondence
+from ..geometry.simplify import qem_decimation
 from .basis import CLUSTER_RTOL, SpectralBasis, cluster_bounds, orient_clusters
 from .solvers import Problem
 
@@ -94,8 +95,6 @@ class TwoLevelBasis(SpectralBasis):
 
     def __init__(self, V, F, k: int, *, fraction: float = 0.6, oversample: float = 1.3,
                  mass: str = "voronoi"):
-        from ..geometry.simplify import qem_decimation
-
         V = np.asarray(V, dtype=np.float64)
         F = np.asarray(F, dtype=np.int64)
         dec = qem_decimation(V, F, max(16, int(fraction * V.shape[0])))
