@@ -22,14 +22,9 @@ import numpy as np
 from ..animation import Animation
 from ..coding import entropy
 from ..coding.keyframes import coding_order, read_keyframes, write_keyframes
+from ..coding.motion import decode_motion, encode_motion
 from ..errors import InputError
-from ..geometry.rigid import (
-    align_frames,
-    apply_rigid,
-    decode_motion,
-    encode_motion,
-    rigid_alignment,
-)
+from ..geometry.rigid import align_frames, apply_rigid, rigid_alignment
 from .base import (
     Codec,
     animation_of,

@@ -30,6 +30,7 @@ from ..coding.trajectory import (
     svd_layout,
 )
 from ..errors import CorruptStreamError, InputError
+from ..geometry.gradients import doublearea
 from ..spectral import EigenSolverError, SpectralBasis
 from ..transfer import DeformationTransfer
 from .components import band_steps
@@ -238,9 +239,7 @@ def vertex_info(frames: np.ndarray, n_vertices: int, q: float, decoder: int) -> 
 
 def surface_area(V: np.ndarray, F: np.ndarray) -> float:
     """Return the total triangle area of ``V (n,3)``, ``F (m,3)``."""
-    e1 = V[F[:, 1]] - V[F[:, 0]]
-    e2 = V[F[:, 2]] - V[F[:, 0]]
-    return float(0.5 * np.linalg.norm(np.cross(e1, e2), axis=1).sum())
+    return float(0.5 * doublearea(V, F).sum())
 
 
 # --------------------------------------------------------------------------- decoder side

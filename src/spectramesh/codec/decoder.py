@@ -15,8 +15,9 @@ from ..animation import Animation
 from ..bitstream import SectionTag
 from ..coding.connectivity import decode_connectivity
 from ..coding.keyframes import coding_order, decode_keyframes
+from ..coding.motion import decode_motion
 from ..errors import CorruptStreamError, FormatError, SpectrameshError, UsageError
-from ..geometry.rigid import apply_rigid, decode_motion
+from ..geometry.rigid import apply_rigid
 from ..runtime.parallel import default_workers, progress_bar, run_tasks
 from .coders import ClusterState, decode_cluster
 from .isolated import isolated_vertices

@@ -13,8 +13,9 @@ from ..animation import Animation
 from ..cluster import keyframes as choose_keyframes
 from ..coding.connectivity import encode_connectivity, encode_connectivity_any_order
 from ..coding.keyframes import Traversal, coding_order
+from ..coding.motion import encode_motion
 from ..coding.trajectory import Layout
-from ..geometry.rigid import align_frames, encode_motion, rigid_alignment
+from ..geometry.rigid import align_frames, rigid_alignment
 from .components import code_keyframes
 from .params import (
     DEFAULT_COEF_STEP,
