@@ -20,6 +20,7 @@ the vertex order included), ``decode(bytes) -> Animation`` reads it, and
 
 from __future__ import annotations
 
+from ..errors import UsageError
 from .base import CODEC_IDS, Codec
 from .draco import DracoPerFrame
 from .dynapack import Dynapack
@@ -36,13 +37,19 @@ CODECS: dict[str, type[Codec]] = {
 
 def get_codec(name: str) -> Codec:
     """Return an instance of the codec called ``name`` (a key of :data:`CODECS`)."""
-    from ..errors import UsageError
-
     try:
         return CODECS[name]()
     except KeyError:
         raise UsageError(f"unknown codec {name!r}; known: {', '.join(CODECS)}") from None
 
 
+def codec_label(name: str) -> str:
+    """The name tables and plots show for the codec ``name`` (its class's ``label``; an
+    unknown name as it is)."""
+    cls = CODECS.get(name)
+    return cls.label if cls is not None else name
+
+
 __all__ = ["CODECS", "CODEC_IDS", "Codec", "DracoPerFrame", "Dynapack", "MeshoptDeltas",
-           "ShapePCA", "Spectramesh", "SpectrameshAuto", "TrajectoryPCA", "get_codec"]
+           "ShapePCA", "Spectramesh", "SpectrameshAuto", "TrajectoryPCA", "codec_label",
+           "get_codec"]

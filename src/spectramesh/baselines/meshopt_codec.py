@@ -53,7 +53,7 @@ _UNUSED = np.uint32(0xFFFFFFFF)
 
 def _meshopt():
     try:
-        import meshopt
+        import meshopt  # defers meshopt (optional: a missing one fails this baseline only)
     except ImportError as exc:  # an optional dependency of the benchmark
         raise InputError("the meshopt baseline needs the 'meshopt' package "
                          "(pip install meshopt)") from exc

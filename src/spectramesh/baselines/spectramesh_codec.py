@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from ..animation import Animation
+from ..codec import decode, encode, stream_info
 from ..codec.params import default_bases, default_clusters
 from .base import Codec, check_animation
+from .paper import paper_points
 
 #: the codec's default coefficient step (EncodeParams.coef_step)
 DEFAULT_STEP = 3.5e-5
@@ -32,20 +34,14 @@ class Spectramesh(Codec):
 
     def encode(self, animation, **params) -> bytes:
         """Return ``spectramesh.encode(animation, **params)`` (clusters, bases, coef_step...)."""
-        from ..codec import encode
-
         return encode(check_animation(animation), **params)
 
     def decode(self, data) -> Animation:
         """Return ``spectramesh.decode(data)``."""
-        from ..codec import decode
-
         return decode(data)
 
     def connectivity_bytes(self, data: bytes) -> int:
         """Return the size of the CONNECTIVITY section."""
-        from ..codec import stream_info
-
         return int(stream_info(data)["sections"].get("CONNECTIVITY", {}).get("bytes", 0))
 
     def sweep(self, quick: bool = False, animation=None, budget_s: float | None = None,
@@ -61,8 +57,6 @@ class Spectramesh(Codec):
         :data:`FULL_BUDGET_S`), then the cheapest others until there are two. Quick:
         1 cluster with 200 bases, J with 400, J with min(K, 600) at twice the step.
         """
-        from .paper import paper_points
-
         nf = animation.n_frames if animation is not None else 48
         nv = animation.n_vertices if animation is not None else 8431
         J = default_clusters(nf)

@@ -25,6 +25,14 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from .. import io
+from ..baselines import get_codec
+from ..runtime.parallel import die_with_parent
+from .metrics import quality
+
 
 def _status_kb(field: str) -> int | None:
     try:
@@ -52,19 +60,11 @@ def run_job(job: dict) -> dict:
     Codecs that parallelise on their own (spectramesh's per-cluster worker processes)
     still do.
     """
-    from threadpoolctl import threadpool_limits
-
     with threadpool_limits(limits=1):
         return _run_job(job)
 
 
 def _run_job(job: dict) -> dict:
-    import numpy as np
-
-    from .. import io
-    from ..baselines import get_codec
-    from .metrics import quality
-
     anim = io.read(job["input"], **job.get("read_options", {}))
     codec = get_codec(job["codec"])
     params = job.get("params", {})
@@ -103,8 +103,6 @@ def _run_job(job: dict) -> dict:
 
 
 def main() -> int:
-    from ..runtime.parallel import die_with_parent
-
     die_with_parent()  # never outlive the benchmark that started this run
     job = json.loads(sys.stdin.read())
     try:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..baselines import codec_label
 from ..baselines.paper import NOTE, paper_points
 from .bdrate import pareto_front
 
@@ -22,7 +23,8 @@ CHARTS = {
     "lr": "LR error (1-ring ARAP energy)",
     "sted": "STED",
 }
-_STYLE = {
+#: (colour, marker) of each codec in every rate-distortion chart (the HTML report's too)
+CODEC_STYLE = {
     "spectramesh": ("tab:red", "o"),
     "spectramesh_auto": ("black", "*"),
     "draco": ("tab:blue", "s"),
@@ -33,21 +35,19 @@ _STYLE = {
 }
 
 
+def codec_style(codec: str) -> tuple[str, str]:
+    """The (colour, marker) of ``codec`` in a chart: :data:`CODEC_STYLE`'s, grey crosses
+    for a codec it does not know."""
+    return CODEC_STYLE.get(codec, ("tab:gray", "x"))
+
+
 def _pyplot():
-    import matplotlib
+    import matplotlib  # defers matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # defers matplotlib
 
     return plt
-
-
-
-def _label(codec: str) -> str:
-    from ..baselines import CODECS
-
-    cls = CODECS.get(codec)
-    return cls.label if cls is not None else codec
 
 
 def plot_sequence(rows: list[dict], sequence: str, out_dir) -> list[Path]:
@@ -62,7 +62,7 @@ def plot_sequence(rows: list[dict], sequence: str, out_dir) -> list[Path]:
         Files are ``<sequence>_<metric>.png`` and ``.svg``.
     """
     plt = _pyplot()
-    from matplotlib.ticker import FormatStrFormatter
+    from matplotlib.ticker import FormatStrFormatter  # defers matplotlib
 
     out = Path(out_dir)
     mine = [r for r in rows if r["sequence"] == sequence and not r.get("error")]
@@ -74,12 +74,12 @@ def plot_sequence(rows: list[dict], sequence: str, out_dir) -> list[Path]:
             pts = [r for r in mine if r["codec"] == codec]
             rate = np.array([r["bpvf"] for r in pts], dtype=float)
             dist = np.array([r[metric] for r in pts], dtype=float)
-            colour, marker = _STYLE.get(codec, ("tab:gray", "x"))
+            colour, marker = codec_style(codec)
             # every point hollow, the Pareto front filled and joined
             ax.scatter(rate, dist, marker=marker, s=24, facecolors="none", edgecolors=colour,
                        linewidths=0.9, zorder=3)
             fr, fd = pareto_front(rate, dist)
-            ax.plot(fr, fd, color=colour, lw=1.4, marker=marker, ms=4.5, label=_label(codec),
+            ax.plot(fr, fd, color=colour, lw=1.4, marker=marker, ms=4.5, label=codec_label(codec),
                     zorder=2)
             if paper and codec == "spectramesh":
                 conn = np.array([r.get("connectivity_bytes") or 0 for r in pts], dtype=float)

@@ -25,11 +25,19 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 
+from tqdm import tqdm
+
+from .. import io
 from .._version import __version__
 from ..baselines import CODECS, get_codec
 from ..errors import UsageError
+from ..runtime.parallel import child_env
+from ._worker import run_job as run_here
+from .bdrate import bd_rate
+from .plots import plot_all
 
 COLUMNS = ["sequence", "codec", "params", "bytes", "bpvf", "kg", "lr", "lr_rel", "sted",
            "encode_s", "decode_s", "peak_mb", "connectivity_bytes", "frames", "vertices",
@@ -77,8 +85,6 @@ def point_name(params: dict) -> str:
 def plan(inputs, *, quick: bool = False, codecs=None, keep_dir=None,
          budget_s: float | None = None) -> list[Job]:
     """Return the jobs of a sweep over ``inputs`` (paths) and ``codecs`` (names; all if None)."""
-    from .. import io
-
     names = list(CODECS) if not codecs else list(codecs)
     for n in names:
         get_codec(n)  # UsageError for an unknown name
@@ -101,8 +107,6 @@ def plan(inputs, *, quick: bool = False, codecs=None, keep_dir=None,
 
 
 def _worker_env() -> dict:
-    from ..runtime.parallel import child_env
-
     env = child_env()  # the worker ends with this process (kill -9 included)
     src = str(Path(__file__).resolve().parents[2])  # the folder holding the package
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -119,8 +123,6 @@ def run_job(job: Job, timeout_s: float = DEFAULT_TIMEOUT_S, isolate: bool = True
     spec = {"input": job.path, "read_options": job.read_options, "codec": job.codec,
             "params": job.params, "keep": job.keep}
     if not isolate:
-        from ._worker import run_job as run_here
-
         try:
             row.update(run_here(spec))
         except Exception as exc:  # a row with the error, as the worker would report it
@@ -191,8 +193,6 @@ OWN = ("spectramesh", "spectramesh_auto")
 def bd_rows(rows: list[dict], test: str | None = None) -> list[dict]:
     """Return the BD-rate of ``test`` (default: each of :data:`OWN` present) against
     every baseline, per sequence and metric."""
-    from .bdrate import bd_rate
-
     if test is None:
         present = [t for t in OWN if any(r["codec"] == t for r in rows)]
         return [x for t in present for x in bd_rows(rows, t)]
@@ -234,8 +234,6 @@ def write_bd(path, rows: list[dict]) -> None:
 
 def machine_info() -> dict:
     """Return the CPU, core count, memory and the versions of the packages measured."""
-    from importlib import metadata
-
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -307,8 +305,6 @@ def run_rd(inputs, out_dir, quick: bool = False, keep: bool = False, codecs=None
             r["params"] = json.dumps(r["params"], sort_keys=True, separators=(",", ":"))
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=len(jobs), unit="run", desc="bench rd", file=sys.stderr)
     try:
         for job in jobs:
@@ -322,8 +318,6 @@ def run_rd(inputs, out_dir, quick: bool = False, keep: bool = False, codecs=None
         if bar is not None:
             bar.close()
     write_bd(out / "bdrate.csv", bd_rows(rows))
-    from .plots import plot_all
-
     plots = plot_all(rows, out)
     meta = {"quick": bool(quick), "inputs": inputs,
             "codecs": list(dict.fromkeys(r["codec"] for r in rows)),

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
 from pathlib import Path
 
+from ..baselines import CODECS, codec_label
 from ..baselines.paper import NOTE, paper_points
 from .rd import METRICS, read_rows
 
@@ -25,16 +27,7 @@ def _params(p: dict) -> str:
     return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in p.items())
 
 
-def _label(codec: str) -> str:
-    from ..baselines import CODECS
-
-    cls = CODECS.get(codec)
-    return cls.label if cls is not None else codec
-
-
 def _read_bd(path: Path) -> list[dict]:
-    import csv
-
     if not path.exists():
         return []
     with open(path, newline="") as fh:
@@ -60,8 +53,6 @@ def markdown_section(results, link_base=None) -> str:
     str
         Headings start at level 3 (``###``), to sit inside the caller's page.
     """
-    from ..baselines import CODECS
-
     res = Path(results)
     folder = res.parent if res.suffix == ".csv" else res
     csv_path = res if res.suffix == ".csv" else res / "rd.csv"
@@ -105,10 +96,10 @@ def markdown_section(results, link_base=None) -> str:
     notes: list[str] = []
     for test in dict.fromkeys(r.get("test", "spectramesh") for r in bd):
         tbd = [r for r in bd if r.get("test", "spectramesh") == test]
-        out += [f"#### BD-rate of {_label(test)} against each baseline", "",
+        out += [f"#### BD-rate of {codec_label(test)} against each baseline", "",
                 "Bjøntegaard delta rate (piecewise-cubic interpolation of log-rate over "
                 "log-distortion, on the common range of each pair's Pareto fronts). "
-                f"Negative: {_label(test)} needs that much less rate for the same error.",
+                f"Negative: {codec_label(test)} needs that much less rate for the same error.",
                 ""]
         out.append("| sequence | against | " + " | ".join(
             f"BD-rate on {_METRIC_TITLE[k]}" for k in METRICS) + " |")
@@ -128,7 +119,7 @@ def markdown_section(results, link_base=None) -> str:
                         cells.append(f"n/a [{len(notes)}]")
                     else:
                         cells.append(f"{r['bd_rate_percent']:+.1f} %")
-                out.append(f"| {seq} | {_label(anchor)} | " + " | ".join(cells) + " |")
+                out.append(f"| {seq} | {codec_label(anchor)} | " + " | ".join(cells) + " |")
         out.append("")
     for i, n in enumerate(notes, 1):
         out.append(f"[{i}] {n}  ")
@@ -151,11 +142,11 @@ def markdown_section(results, link_base=None) -> str:
         out.append("|---|---|---|---|---|---|---|---|---|---|---|")
         for r in mine:
             if r.get("error"):
-                out.append(f"| {_label(r['codec'])} | {_params(r['params'])} | failed: "
+                out.append(f"| {codec_label(r['codec'])} | {_params(r['params'])} | failed: "
                            f"{r['error']} |||||||||")
                 continue
             out.append("| " + " | ".join([
-                _label(r["codec"]), _params(r["params"]), _g(r["bytes"]), _g(r["bpvf"]),
+                codec_label(r["codec"]), _params(r["params"]), _g(r["bytes"]), _g(r["bpvf"]),
                 _g(r["kg"]), _g(r["lr"]), _g(r["lr_rel"]), _g(r["sted"]),
                 _g(r["encode_s"], 3), _g(r["decode_s"], 3), _g(r["peak_mb"], 3)]) + " |")
         out.append("")

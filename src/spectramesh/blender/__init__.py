@@ -13,6 +13,8 @@ import os
 import zipfile
 from importlib import resources
 
+from ..runtime.files import atomic_path
+
 #: The add-on's module name inside Blender (the zip's top folder).
 ADDON_MODULE = "spectramesh_blender"
 #: The oldest Blender the add-on supports.
@@ -47,8 +49,6 @@ def write_addon_zip(path: str | os.PathLike, *, force: bool = False) -> list[str
     OutputExistsError
         When ``path`` exists and ``force`` is false.
     """
-    from ..runtime.files import atomic_path
-
     names = []
     with atomic_path(path, force=force) as tmp:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:

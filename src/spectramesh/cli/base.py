@@ -21,6 +21,7 @@ import contextlib
 import json
 import os
 import sys
+import tempfile
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
@@ -28,8 +29,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from .. import io
 from ..errors import EnvironmentFault, InputError, OutputExistsError, SpectrameshError, UsageError
+from ..io import FILE_SUFFIXES, input_size
+from ..runtime.files import check_output
 
 #: ``-`` names stdin (as an input) or stdout (as ``-o``).
 STDIO = "-"
@@ -39,12 +44,7 @@ GLOBAL_DEFAULTS = {"quiet": False, "verbose": False, "debug": False, "progress":
 
 #: Animation formats that can travel through a pipe (``-`` with ``--format``): one
 #: self-contained file each (point caches need a companion mesh, OBJ sequences a folder).
-PIPE_FORMATS = ("npz", "glb", "gltf", "usd", "usda", "usdc", "tar", "tar.gz", "tar.xz")
-
-#: Suffixes of the animation files spectramesh reads, longest first (for output names).
-_ANIMATION_SUFFIXES = (".tar.gz", ".tar.xz", ".tar.bz2", ".tgz", ".txz", ".tar", ".npz",
-                       ".glb", ".gltf", ".usda", ".usdc", ".usdz", ".usd", ".pc2", ".mdd",
-                       ".obj")
+PIPE_FORMATS = tuple(s.name for s in FILE_SUFFIXES if s.listed and s.self_contained)
 
 
 # --------------------------------------------------------------------------- options
@@ -227,8 +227,6 @@ class Progress:
         self.close()
         if not self.enabled:
             return
-        from tqdm import tqdm
-
         # No tqdm monitor thread: encode and decode fork worker processes, and a fork
         # should not copy a thread that may hold a lock.
         tqdm.monitor_interval = 0
@@ -277,18 +275,6 @@ def timed(times: dict, key: str) -> Iterator[None]:
 
 
 # --------------------------------------------------------------------------- names
-
-
-def animation_stem(path: str) -> str:
-    """The name of an animation input without its format suffix (``walk_obj.tar.xz`` ->
-    ``walk_obj``); a folder's own name."""
-    p = Path(path.rstrip("/" + os.sep) or path)
-    name = p.name
-    low = name.lower()
-    for suffix in _ANIMATION_SUFFIXES:
-        if low.endswith(suffix) and len(name) > len(suffix):
-            return name[: -len(suffix)]
-    return name
 
 
 @dataclass
@@ -396,8 +382,6 @@ def refuse_existing(path: str, force: bool, *, directory: bool = False) -> None:
         return
     if not force and Path(path).exists():
         raise OutputExistsError(f"{path} exists; use --force (-f) to overwrite it")
-    from ..runtime.files import check_output
-
     check_output(path, force=force, directory=directory)
 
 
@@ -415,24 +399,13 @@ def check_pipe_format(fmt: str, what: str) -> str:
 
 def read_input_bytes(path: str) -> bytes:
     """Return the bytes of a file, or of stdin for ``-`` (refused when it is a terminal)."""
-    from ..errors import UnreadableFileError
-
     if path == STDIO:
         stdin = sys.stdin
         if stdin is None or stdin.isatty():
             raise UsageError("stdin is a terminal: pipe the input in (... | spectramesh ... -)"
                              " or name a file")
         return stdin.buffer.read()
-    if not Path(path).exists():
-        raise UnreadableFileError(f"{path}: no such file")
-    try:
-        return Path(path).read_bytes()
-    except IsADirectoryError:
-        raise UnreadableFileError(f"{path}: is a folder") from None
-    except OSError as exc:  # permission denied, an I/O error, a file that vanished
-        from ..errors import fault_from_oserror
-
-        raise fault_from_oserror(path, exc, "read") from None
+    return io.read_file_bytes(path)
 
 
 def check_stdout() -> None:
@@ -458,10 +431,6 @@ def read_animation(path: str, fmt: str | None, **options):
     n_bytes : int
         Bytes read (a folder's or a glob's files summed).
     """
-    import tempfile
-
-    from .. import io
-
     if path == STDIO:
         data = read_input_bytes(STDIO)
         with tempfile.TemporaryDirectory(prefix="spectramesh-stdin-") as tmp:
@@ -481,10 +450,6 @@ def read_animation(path: str, fmt: str | None, **options):
 def write_animation(path: str, animation, fmt: str | None, *, force: bool) -> int:
     """Write an animation to a path, or to stdout (``-``) in format ``fmt``; return the
     bytes written."""
-    import tempfile
-
-    from .. import io
-
     if path == STDIO:
         with tempfile.TemporaryDirectory(prefix="spectramesh-stdout-") as tmp:
             p = Path(tmp) / f"stdout.{fmt or 'npz'}"
@@ -494,18 +459,6 @@ def write_animation(path: str, animation, fmt: str | None, *, force: bool) -> in
         return len(data)
     io.write(path, animation, force=force)
     return input_size(path)
-
-
-def input_size(path: str) -> int:
-    """Bytes of a file, of a folder's files, or of the files a glob matches."""
-    import glob
-
-    p = Path(path)
-    if p.is_file():
-        return p.stat().st_size
-    if p.is_dir():
-        return sum(f.stat().st_size for f in p.rglob("*") if f.is_file())
-    return sum(os.path.getsize(f) for f in glob.glob(path) if os.path.isfile(f))
 
 
 # --------------------------------------------------------------------------- the loop
@@ -528,7 +481,8 @@ class Result:
     line: str
 
 
-def _detail_lines(record: dict) -> list[str]:
+def detail_lines(record: dict) -> list[str]:
+    """The ``-v`` lines of a record: its ``params``, ``times`` and ``quality``."""
     lines = []
     for key in ("params", "times", "quality"):
         value = record.get(key)
@@ -591,7 +545,7 @@ def run_each(args, command: str, jobs: Sequence[Job],
                          "ok": True, **result.record})
         say(args, result.line)
         if getattr(args, "verbose", False):
-            for line in _detail_lines(result.record):
+            for line in detail_lines(result.record):
                 say(args, line)
     if len(jobs) > 1 and codes:
         say(args, f"spectramesh: {command}: {len(codes)} of {len(jobs)} inputs failed")

@@ -10,10 +10,16 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
+
+from .. import io
+from ..animation import Animation
 from ..errors import UsageError
+from ..io import FILE_SUFFIXES, animation_stem
+from ..io.pointcache import PC2_DEFAULT_FPS, CacheWriter
+from ..runtime.files import atomic_path, write_bytes
 from .base import (
     PIPE_FORMATS,
     STDIO,
@@ -22,10 +28,8 @@ from .base import (
     Result,
     add_json_option,
     add_read_options,
-    animation_stem,
     check_pipe_format,
     check_stdout,
-    display_name,
     output_plan,
     read_animation,
     read_input_bytes,
@@ -36,18 +40,17 @@ from .base import (
     write_animation,
     write_output_bytes,
 )
+from .distributed import add_distributed_options, resumed, run_distributed
+from .records import decode_result, encode_result, plan_text
 
 #: Extensions ``decode --format`` accepts (formats written to one file).
-DECODE_FORMATS = ("npz", "glb", "gltf", "usd", "usda", "usdc", "pc2", "mdd", "tar",
-                  "tar.gz", "tar.xz")
+DECODE_FORMATS = tuple(s.name for s in FILE_SUFFIXES if s.listed and s.one_file)
 
-# Kept for callers of the former private helper.
-_read_stream = read_input_bytes
+# ``plan_text`` is imported above for the callers that take it from here.
+__all__ = ["DECODE_FORMATS", "plan_text", "register"]
 
 
 def _add_output_options(s, output_help: str) -> None:
-    from .distributed import add_distributed_options
-
     s.add_argument("-o", "--output", metavar="PATH", help=output_help)
     s.add_argument("-f", "--force", action="store_true", help="overwrite existing outputs")
     add_json_option(s, "one JSON object per input, one per line")
@@ -170,26 +173,6 @@ def _check_json_and_stdout(args, jobs: list[Job]) -> None:
                          "uses: name an output file")
 
 
-def _quality(original, decoded, n_bytes: int) -> dict:
-    """KG, LR, LR_rel, STED, RMS and max of ``decoded`` against ``original``."""
-    from .commands import evaluate
-
-    res = evaluate(original, decoded, stream_bytes=n_bytes)
-    return {k: res[k] for k in ("kg", "lr", "lr_rel", "sted", "rms_bbox", "max_bbox",
-                                "neighbours")}
-
-
-def _quality_text(q: dict | None) -> str:
-    if not q:
-        return ""
-    return (f"; KG {q['kg']:.4f} %, LR {q['lr']:.4g} (rel {q['lr_rel']:.3f} %), "
-            f"STED {q['sted']:.4g}")
-
-
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}" + ("" if n == 1 else "s")
-
-
 # --------------------------------------------------------------------------- encode
 
 
@@ -200,6 +183,7 @@ def _encode_name(path: str) -> str:
 
 
 def _default_kg() -> float:
+    # defers the codec (numpy/scipy) from this module's import to the parser's build
     from ..codec.params import DEFAULT_TARGET_KG
 
     return DEFAULT_TARGET_KG
@@ -220,46 +204,6 @@ def _encode_params(args) -> dict:
     return params
 
 
-def plan_text(stats: dict) -> str:
-    """The summary line's account of what the encoder chose and reached."""
-    plan = stats.get("plan") or {}
-    tool = plan.get("tool", "predictive")
-    J = stats.get("clusters", plan.get("clusters", 1))
-    if tool == "vertex_pca":
-        what = f"vertex PCA rank {plan.get('rank')}"
-    elif tool == "spectral_pca":
-        what = (f"{_plural(J, 'cluster')} x {plan.get('bases')} bases, spectral PCA "
-                f"rank {plan.get('rank')}")
-    else:
-        bases = stats.get("bases") or [plan.get("bases")]
-        what = f"{_plural(J, 'cluster')} x {max(bases)} bases"
-    gh = stats.get("ghost")
-    if gh:  # the multi-resolution scheme: the inner stream's plan, on the ghost
-        auto = " (auto)" if gh.get("auto") else ""
-        what = (f"ghost {gh['vertices']} of {gh['of']} vertices{auto} + "
-                f"{_plural(len(gh['detail_keyframes']), 'detail key-frame')}; {what}")
-    target = stats.get("target")
-    if target:
-        (kind, value), = target.items()
-        reached = stats.get("reached", {}).get(kind)
-        unit = " %" if kind == "kg" else ""
-        verdict = "" if stats.get("target_met", True) else " (missed)"
-        what += f", target {kind} {value:g}{unit}: reached {reached:.3g}{unit}{verdict}"
-    return what
-
-
-def _chosen_params(params: dict, stats: dict) -> dict:
-    """What the encoder used: the settings with their defaults, then what it chose."""
-    from ..codec import EncodeParams
-
-    settings = asdict(EncodeParams(**params))
-    chosen = {k: settings[k] for k in ("clusters", "bases", "keyframe", "keyframe_bits",
-                                       "coef_step", "step_tilt", "tool", "rank", "pca_step",
-                                       "target_kg", "target_bpvf", "target_lr", "ghost")}
-    chosen.update({k: v for k, v in stats.items() if k not in ("encode_s", "bytes")})
-    return chosen
-
-
 def _cmd_encode(args) -> int:
     if args.format and STDIO not in args.inputs:
         raise UsageError("--format gives the format of stdin ('-'); a file's format is "
@@ -267,14 +211,12 @@ def _cmd_encode(args) -> int:
     jobs = output_plan(args.inputs, args.output, _encode_name)
     _check_json_and_stdout(args, jobs)
     params = _encode_params(args)
-    from ..codec import EncodeParams
+    from ..codec import EncodeParams  # defers the codec (numpy/scipy): start-up
 
     EncodeParams(**params).check()  # a bad setting is one usage error, not one per input
     quality = args.quality if args.quality is not None else args.json
 
     if args.scheduler:
-        from .distributed import run_distributed
-
         return run_distributed(args, "encode", jobs, params=params, quality=quality)
 
     def encode_one(job: Job, progress: Progress) -> Result:
@@ -284,9 +226,8 @@ def _cmd_encode(args) -> int:
 
 
 def _encode_one(args, job: Job, progress: Progress, params: dict, quality: bool) -> Result:
-    from .. import codec
-    from ..runtime.files import write_bytes
-    from .distributed import resumed
+    from .. import codec  # defers the codec (numpy/scipy): start-up
+    from ..metrics.quality import clip_quality  # defers scipy: start-up
 
     out = job.output
     times: dict = {}
@@ -310,7 +251,7 @@ def _encode_one(args, job: Job, progress: Progress, params: dict, quality: bool)
         if quality:
             with progress.step("quality"), timed(times, "quality_s"):
                 back = codec.decode(data, progress=progress.bar)
-                q = _quality(anim, back, len(data))
+                q = clip_quality(anim, back, len(data))
         return data
 
     data = work()
@@ -326,28 +267,6 @@ def _encode_one(args, job: Job, progress: Progress, params: dict, quality: bool)
               "input_bytes": input_bytes,
               "raw_bytes": int(anim.vertices.size * 4 + anim.faces.size * 4)}
     return encode_result(job, counts, len(data), params, stats, times, q)
-
-
-def encode_result(job: Job, counts: dict, n_bytes: int, params: dict, stats: dict,
-                  times: dict, q: dict | None) -> Result:
-    """The record and the summary line of one encoded input (here or on a Dask worker).
-
-    ``counts``: the animation's ``frames``, ``vertices``, ``faces``, and ``input_bytes``,
-    ``raw_bytes``; ``stats``: what :func:`spectramesh.encode` reported.
-    """
-    from .. import metrics
-
-    raw = counts["raw_bytes"]
-    bpvf = metrics.bpvf(n_bytes, counts["frames"], counts["vertices"])
-    record = {**counts, "bytes": n_bytes, "bpvf": bpvf, "ratio": raw / n_bytes,
-              "params": _chosen_params(params, stats), "times": times}
-    if q is not None:
-        record["quality"] = q
-    line = (f"{display_name(job.input)} -> {display_name(job.output, output=True)}: "
-            f"{n_bytes} bytes, {bpvf:.3f} bpvf, {plan_text(stats)}, "
-            f"{counts['frames']} frames x {counts['vertices']} vertices; encoded in "
-            f"{times['encode_s']:.2f} s (read {times['read_s']:.2f} s)" + _quality_text(q))
-    return Result(record, line)
 
 
 # --------------------------------------------------------------------------- decode
@@ -379,11 +298,7 @@ def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force
                      lim_kw: dict):
     """Decode ``data`` straight into a PC2/MDD file (atomically); return a summary of the
     animation written and the bytes written."""
-    import numpy as np
-
-    from ..codec import decode_frames, frame_selection
-    from ..io.pointcache import PC2_DEFAULT_FPS, CacheWriter
-    from ..runtime.files import atomic_path
+    from ..codec import decode_frames, frame_selection  # defers the codec: start-up
 
     n = int(info["frames"])
     sel = frame_selection(frames, n)
@@ -405,6 +320,7 @@ def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force
 
 def _stream_times(data: bytes):
     """The frame times a stream carries (METADATA), or None."""
+    # defers the codec (numpy/scipy): start-up
     from ..codec.decoder import ParsedStream
     from ..codec.ghost import GhostDecoder, is_ghost_stream
 
@@ -413,8 +329,6 @@ def _stream_times(data: bytes):
 
 
 def _cmd_decode(args) -> int:
-    from .. import io
-
     fmt = args.format or "npz"
     jobs = output_plan(args.inputs, args.output, _decode_name(fmt))
     _check_json_and_stdout(args, jobs)
@@ -426,8 +340,6 @@ def _cmd_decode(args) -> int:
         raise UsageError(f"--format {fmt} contradicts the output name {named[0]}")
     frames = _parse_frames(args.frames) if args.frames else None
     if args.scheduler:
-        from .distributed import run_distributed
-
         if args.original:
             raise UsageError("--original with --scheduler: measure the quality with a local "
                              "decode (or encode --quality, which measures on the workers)")
@@ -445,10 +357,9 @@ def _cmd_decode(args) -> int:
 
 def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | None,
                 original) -> Result:
-    from .. import codec
-    from ..animation import Animation
-    from ..codec.limits import DecodeLimits
-    from .distributed import resumed
+    from .. import codec  # defers the codec (numpy/scipy): start-up
+    from ..codec.limits import DecodeLimits  # defers the codec: start-up
+    from ..metrics.quality import clip_quality  # defers scipy: start-up
 
     out = job.output
     times: dict = {}
@@ -459,8 +370,6 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
     if out == STDIO:
         check_stdout()
     else:  # before the decode, not after
-        from .. import io
-
         refuse_existing(out, force,
                         directory=io.format_of(out, for_writing=True) == "objseq")
     with progress.step("read"), timed(times, "read_s"):
@@ -481,7 +390,7 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
         if original is not None:
             with progress.step("quality"), timed(times, "quality_s"):
                 sel = original.vertices if frames is None else original.vertices[frames]
-                q = _quality(Animation(sel, original.faces), anim, len(data))
+                q = clip_quality(Animation(sel, original.faces), anim, len(data))
         with progress.step("write"), timed(times, "write_s"):
             out_bytes = write_animation(out, anim, fmt, force=force)
     times["ms_per_frame"] = 1000.0 * times["decode_s"] / anim.n_frames
@@ -490,31 +399,3 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
               "vertices": anim.n_vertices, "faces": anim.n_faces, "bytes": len(data),
               "output_bytes": out_bytes}
     return decode_result(job, counts, info, times, q)
-
-
-def decode_result(job: Job, counts: dict, info: dict, times: dict, q: dict | None) -> Result:
-    """The record and the summary line of one decoded input (here or on a Dask worker).
-
-    ``counts``: ``frames`` (decoded), ``stream_frames``, ``vertices``, ``faces``,
-    ``bytes`` (of the stream), ``output_bytes``; ``info``: the stream's
-    :func:`~spectramesh.codec.stream_info` (``version``, ``clusters``, ``keyframe``,
-    ``decoder``).
-    """
-    from .. import metrics
-
-    bpvf = metrics.bpvf(counts["bytes"], counts["stream_frames"], counts["vertices"])
-    record = {
-        **counts, "bpvf": bpvf,
-        "params": {"version": info["version"], "clusters": len(info["clusters"]),
-                   "bases": [c["bases"] for c in info["clusters"]],
-                   "keyframe": info["keyframe"], "decoder": info["decoder"]},
-        "times": times,
-    }
-    if q is not None:
-        record["quality"] = q
-    line = (f"{display_name(job.input)} -> {display_name(job.output, output=True)}: "
-            f"{counts['frames']} frames x {counts['vertices']} vertices from "
-            f"{counts['bytes']} bytes ({bpvf:.3f} bpvf); decoded in "
-            f"{times['decode_s']:.2f} s ({times['ms_per_frame']:.1f} ms/frame)"
-            + _quality_text(q))
-    return Result(record, line)

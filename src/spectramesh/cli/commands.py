@@ -22,9 +22,21 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import io
 from .._version import __version__
+from ..blender import bl_info, write_addon_zip
 from ..errors import SpectrameshError, UsageError
-from .base import Parser, add_json_option, error_line, json_default, progress_for, say
+from . import bench as bench_cli
+from . import codec as cli_codec
+from .base import (
+    Parser,
+    add_json_option,
+    error_line,
+    json_default,
+    progress_for,
+    read_input_bytes,
+    say,
+)
 from .base import add_read_options as _add_read_options
 from .base import read_options as _read_options
 
@@ -44,7 +56,7 @@ def _emit(obj, as_json: bool, lines: list[str]) -> None:
 
 def animation_summary(anim) -> dict:
     """Return a JSON-ready description of an animation: counts, timing, box, mesh checks."""
-    from ..geometry.meshcheck import mesh_report
+    from ..geometry.meshcheck import mesh_report  # defers scipy: start-up
 
     X = anim.vertices
     lo = X.min(axis=(0, 1))
@@ -70,12 +82,9 @@ def animation_summary(anim) -> dict:
 
 
 def _cmd_info(args) -> int:
-    from .. import io
-
     path = Path(args.file)
     if path.suffix.lower() == ".smsh":
-        from ..codec import stream_info
-        from .base import read_input_bytes
+        from ..codec import stream_info  # defers the codec (numpy/scipy): start-up
 
         info = stream_info(read_input_bytes(str(path)))
         info = {"path": str(path), "format": "smsh", **info}
@@ -123,8 +132,6 @@ def _info_lines(info: dict, indent: str = "") -> list[str]:
 
 
 def _cmd_convert(args) -> int:
-    from .. import io
-
     t0 = time.perf_counter()
     progress = progress_for(args, args.input)
     with progress.step("read"):
@@ -139,42 +146,8 @@ def _cmd_convert(args) -> int:
 # --------------------------------------------------------------------------- eval
 
 
-def evaluate(original, decoded, *, stream_bytes: int | None = None, neighbours="ring1") -> dict:
-    """Return the quality figures of ``decoded`` against ``original`` (two Animations).
-
-    Keys: ``kg`` (%), ``lr``, ``lr_rel`` (%), ``sted``, ``rms_bbox`` and ``max_bbox``
-    (% of the bounding-box diagonal), and ``bpvf`` when ``stream_bytes`` is given.
-    """
-    from .. import metrics
-    from ..errors import InconsistentFramesError
-
-    if original.vertices.shape != decoded.vertices.shape:
-        raise InconsistentFramesError(
-            f"original has shape {original.vertices.shape}, decoded {decoded.vertices.shape}"
-        )
-    if not np.array_equal(original.faces, decoded.faces):
-        raise InconsistentFramesError("original and decoded have different face lists")
-    A, B, F = original.vertices, decoded.vertices, original.faces
-    lr, lr_rel = metrics.lr_errors(A, B, F, neighbours=neighbours)  # one ARAP pass for both
-    out = {
-        "frames": original.n_frames,
-        "vertices": original.n_vertices,
-        "kg": metrics.kg_error(A, B),
-        "lr": lr,
-        "lr_rel": lr_rel,
-        "sted": metrics.sted(A, B, F),
-        "rms_bbox": metrics.rms_bbox(A, B),
-        "max_bbox": metrics.max_bbox(A, B),
-        "neighbours": neighbours,
-    }
-    if stream_bytes is not None:
-        out["bytes"] = int(stream_bytes)
-        out["bpvf"] = metrics.bpvf(stream_bytes, original.n_frames, original.n_vertices)
-    return out
-
-
 def _cmd_eval(args) -> int:
-    from .. import io
+    from ..metrics.quality import evaluate  # defers scipy: start-up
 
     progress = progress_for(args, args.decoded)
     with progress.step("read"):
@@ -226,8 +199,8 @@ def _add_report_command(sub) -> None:
 
 
 def _cmd_report(args) -> int:
-    from ..htmlreport import report
-    from ..htmlreport.page import ordinal
+    from ..htmlreport import report  # defers scipy: start-up
+    from ..htmlreport.page import ordinal  # defers scipy: start-up
 
     t0 = time.perf_counter()
     res = report(args.original, args.stream, args.output, rd=args.rd,
@@ -248,8 +221,6 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_blender_addon(args) -> int:
-    from ..blender import bl_info, write_addon_zip
-
     names = write_addon_zip(args.output, force=args.force)
     if not args.quiet:
         need = ".".join(map(str, bl_info()["blender"]))
@@ -310,9 +281,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_codec_commands(sub) -> None:
     """Register the codec commands (encode, decode) and the benchmarks (bench)."""
-    from . import bench as bench_cli
-    from . import codec as cli_codec
-
     cli_codec.register(sub)
     bench_cli.register(sub)
     _add_report_command(sub)

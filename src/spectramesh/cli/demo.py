@@ -16,14 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import codec, io
+from ..htmlreport import report
+from ..metrics.quality import evaluate
+from ..runtime.files import atomic_path
+from ..samples import sample_path
+
 
 def main(argv: list[str] | None = None) -> int:
-    from .. import io
-    from ..htmlreport import report
-    from ..runtime.files import atomic_path
-    from ..samples import sample_path
-    from .commands import evaluate
-
     parser = argparse.ArgumentParser(prog="python -m spectramesh.cli.demo")
     parser.add_argument("out", nargs="?", default="build/demo",
                         help="folder for the stream and the report (default build/demo)")
@@ -51,8 +51,6 @@ def main(argv: list[str] | None = None) -> int:
                 out.stat().st_size)
             print(f"  {name:16s} {size:9d} bytes  max |diff| {err:.2e}  "
                   f"faces {'identical' if same_faces else 'DIFFERENT'}  {dt:.2f} s")
-
-        from .. import codec
 
         t0 = time.perf_counter()
         data = codec.encode(anim)

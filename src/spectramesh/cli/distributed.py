@@ -16,13 +16,14 @@ from .base import (
     STDIO,
     Job,
     Result,
-    _detail_lines,
+    detail_lines,
     display_name,
     emit_record,
     progress_enabled,
     read_options,
     say,
 )
+from .records import decode_result, encode_result
 
 
 def add_distributed_options(parser) -> None:
@@ -45,6 +46,7 @@ def resumed(args, job: Job, command: str) -> tuple[Result | None, bool]:
     """For a local run: ``(Result, force)``. The Result (a skipped input) when ``--resume``
     finds the output finished; ``force`` True when an existing output that does not
     verify is to be replaced."""
+    # defers the codec (numpy/scipy), which distributed imports: start-up
     from ..distributed.clips import finished, verify_animation, verify_stream
 
     force = bool(args.force)
@@ -78,8 +80,6 @@ def _error_line(error: str, error_type: str, code: int, internal: bool, where: s
 
 def _result_of(command: str, job: Job, r, params: dict | None) -> Result:
     """The record and summary line of a finished clip, as a local run writes them."""
-    from .codec import decode_result, encode_result
-
     d = r.detail
     if command == "encode":
         counts = {k: d[k] for k in ("frames", "vertices", "faces", "input_bytes",
@@ -102,7 +102,7 @@ def _result_of(command: str, job: Job, r, params: dict | None) -> Result:
 def _decode_limits(args) -> dict:
     """The decoder limits the command line asked for (``decode --max-vertices``,
     ``--max-memory``, ``--no-limits``), as keywords of :func:`spectramesh.decode`."""
-    from ..codec.limits import DecodeLimits
+    from ..codec.limits import DecodeLimits  # defers the codec (numpy/scipy): start-up
 
     return {"limits": DecodeLimits.unlimited() if getattr(args, "no_limits", False) else None,
             "max_vertices": getattr(args, "max_vertices", None),
@@ -117,6 +117,7 @@ def run_distributed(args, command: str, jobs: list[Job], *, params: dict | None 
     while the others go on; a table closes the run. Returns the exit code of
     :func:`~spectramesh.cli.base.run_each`: 0, or the highest code of the failed inputs.
     """
+    # defers the codec (numpy/scipy), which distributed imports: start-up
     from ..distributed.clips import connect, run_clips, summary_table
 
     if any(j.input == STDIO or j.output == STDIO for j in jobs):
@@ -162,7 +163,7 @@ def run_distributed(args, command: str, jobs: list[Job], *, params: dict | None 
                          "ok": True, **res.record})
         say(args, res.line)
         if getattr(args, "verbose", False):
-            for line in _detail_lines(res.record):
+            for line in detail_lines(res.record):
                 say(args, line)
 
     results = []

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import glob
 import logging
 import os
 import sys
@@ -36,13 +37,23 @@ import threading
 import time
 import traceback
 import uuid
+import warnings
+import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
-from ..errors import OutputExistsError, SpectrameshError, UsageError
+from .. import codec, io, metrics
+from .._version import __version__
+from ..animation import Animation
+from ..bitstream import read_container
+from ..codec import EncodeParams, ParsedStream
+from ..errors import InputError, OutputExistsError, SpectrameshError, UsageError
+from ..metrics.quality import clip_quality
+from ..runtime.files import check_output, write_bytes
 from ..runtime.parallel import default_workers, task_runner
 
 #: Vertex-frames (frames x vertices) from which a clip's clusters become tasks of their
@@ -97,7 +108,7 @@ def connect(scheduler: str, *, wait_s: float = WORKER_WAIT_S,
     UsageError
         When the scheduler cannot be reached, has no worker, or a worker lacks spectramesh.
     """
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # defers dask
 
     kind, arg = parse_scheduler(scheduler)
     if kind == "local":
@@ -131,8 +142,6 @@ def check_workers(client) -> dict:
     """Return ``{worker address: spectramesh version}``; refuse workers without
     spectramesh, warn when their version differs from this one (another version may
     write other bytes)."""
-    from .._version import __version__
-
     versions = client.get_versions(packages=["spectramesh"])
     out = {}
     for addr, info in versions.get("workers", {}).items():
@@ -143,8 +152,6 @@ def check_workers(client) -> dict:
         out[addr] = v
     other = {a: v for a, v in out.items() if v != __version__}
     if other:
-        import warnings
-
         warnings.warn(f"{len(other)} Dask worker(s) run another spectramesh than this "
                       f"process ({__version__}): {sorted(set(other.values()))}; their "
                       "streams may differ", stacklevel=2)
@@ -157,14 +164,12 @@ def pin_blas() -> None:
     Not a context that restores the old limits: a Dask worker may run several tasks in
     threads of one process, and one task's restore would unpin another's BLAS.
     """
-    from threadpoolctl import threadpool_limits
-
     threadpool_limits(limits=1)
 
 
 def _worker_address() -> str:
     try:
-        from distributed import get_worker
+        from distributed import get_worker  # defers dask
 
         return get_worker().address
     except ValueError:  # not in a worker: run inline
@@ -229,13 +234,13 @@ class DaskRunner:
             return out
         if self.client is not None:
             return self._run(self.client, fn, tasks, progress)
-        from distributed import worker_client
+        from distributed import worker_client  # defers dask
 
         with worker_client() as client:
             return self._run(client, fn, tasks, progress)
 
     def _run(self, client, fn: Callable, tasks: list[tuple], progress) -> list:
-        from distributed import as_completed
+        from distributed import as_completed  # defers dask
 
         scattered: dict[int, object] = {}
 
@@ -289,8 +294,6 @@ def fingerprint(path: str) -> tuple | None:
     """Return what identifies the input ``path`` across machines: sizes and modification
     times (whole seconds: file systems differ in precision) of the file, or of the files
     of a folder or a glob; None when nothing is there."""
-    import glob
-
     def stamp(p: Path) -> tuple:
         st = p.stat()
         return (st.st_size, int(st.st_mtime))
@@ -369,10 +372,6 @@ def _local_path(src: Source, data, folder: Path) -> str:
 
 def _read_animation(src: Source, data, mesh: Source | None, mesh_data, read_opts: dict):
     """Return ``(Animation, input bytes)`` of a clip on a worker."""
-    from .. import io
-    from ..animation import Animation
-    from ..cli.base import input_size
-
     if isinstance(data, Animation):
         return data, 0
     with tempfile.TemporaryDirectory(prefix="spectramesh-dask-") as tmp:
@@ -381,7 +380,7 @@ def _read_animation(src: Source, data, mesh: Source | None, mesh_data, read_opts
         if mesh is not None:
             opts["mesh"] = _local_path(mesh, mesh_data, Path(tmp))
         with _named(path, src):
-            return io.read(path, **opts), input_size(path)
+            return io.read(path, **opts), io.input_size(path)
 
 
 def _failure(exc: BaseException) -> dict:
@@ -411,8 +410,6 @@ def _encode_clip(src: Source, data, mesh: Source | None, mesh_data, params: dict
                  read_opts: dict, quality: bool, split: bool | None,
                  spare_threads: bool) -> dict:
     """The task of one clip: read, encode (and measure); the stream comes back."""
-    from .. import codec
-
     pin_blas()
     t0, cpu0 = time.perf_counter(), time.thread_time()
     times: dict = {}
@@ -452,15 +449,6 @@ def _where(runner: DaskRunner | None) -> dict:
             "cluster_s": runner.seconds if runner else 0.0}
 
 
-def clip_quality(original, decoded, n_bytes: int) -> dict:
-    """KG, LR, LR_rel, STED, RMS and max of ``decoded`` against ``original``."""
-    from ..cli.commands import evaluate
-
-    res = evaluate(original, decoded, stream_bytes=n_bytes)
-    return {k: res[k] for k in ("kg", "lr", "lr_rel", "sted", "rms_bbox", "max_bbox",
-                                "neighbours")}
-
-
 def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
                  frames, split: bool | None, spare_threads: bool,
                  limits: dict | None = None) -> dict:
@@ -468,9 +456,6 @@ def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
     ``limits``, ``max_vertices``, ``max_memory`` of :func:`spectramesh.decode`), write the
     output (here when this worker sees ``probe``, the file this run made in the output
     folder; else its bytes come back)."""
-    from .. import codec, io
-    from ..cli.base import read_input_bytes
-
     pin_blas()
     t0, cpu0 = time.perf_counter(), time.thread_time()
     times: dict = {}
@@ -479,7 +464,7 @@ def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
         if data is None:
             path = _local_path(src, None, Path())
             with _named(path, src):
-                data = read_input_bytes(path)
+                data = io.read_file_bytes(path)
         stream = data
         times["read_s"] = time.perf_counter() - t
         info = codec.stream_info(stream)
@@ -492,7 +477,7 @@ def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
         payload = None
         if probe is not None and os.path.exists(probe):
             io.write(output, anim, force=force)
-            out_bytes = _size(output)
+            out_bytes = io.input_size(output)
         else:
             with tempfile.TemporaryDirectory(prefix="spectramesh-dask-") as tmp:
                 p = Path(tmp) / Path(output).name
@@ -518,20 +503,12 @@ def _decode_clip(src: Source, data, output: str, probe: str | None, force: bool,
             "times": times, **_where(runner)}
 
 
-def _size(path: str) -> int:
-    from ..cli.base import input_size
-
-    return input_size(path)
-
-
 # --------------------------------------------------------------------------- resume
 
 
 def verify_stream(path: str) -> None:
     """Check a finished ``.smsh`` output cheaply: its header and every section's CRC
     (no decoding). Raises :class:`~spectramesh.errors.FormatError` or ``OSError``."""
-    from ..bitstream import read_container
-
     read_container(Path(path).read_bytes())
 
 
@@ -544,18 +521,11 @@ def verify_animation(path: str, stream: str | None = None) -> None:
     SpectrameshError or OSError
         When the output is damaged or does not match the stream.
     """
-    from .. import io
-    from ..errors import InputError
-
     want = None
     if stream is not None and Path(stream).is_file():
-        from ..codec import ParsedStream
-
         p = ParsedStream(Path(stream).read_bytes()).params
         want = (p.n_vertices, p.n_faces)
     if str(path).lower().endswith(".npz") and Path(path).is_file():
-        import zipfile
-
         try:
             with zipfile.ZipFile(path) as z:
                 bad = z.testzip()
@@ -653,7 +623,7 @@ class _StderrBar:
     thread of its own while the clips' results are written."""
 
     def __init__(self, futures):
-        from distributed.diagnostics.progressbar import TextProgressBar
+        from distributed.diagnostics.progressbar import TextProgressBar  # defers dask
 
         class Bar(TextProgressBar):
             def _draw_bar(self, remaining, all, **kwargs):
@@ -704,17 +674,13 @@ def run_clips(client, kind: str, jobs: Sequence[tuple[str, str]], *, params: dic
     clip before them is done, in the order of ``jobs``. See :func:`encode_many` for the
     parameters.
     """
-    from distributed import as_completed
-
-    from ..runtime.files import check_output
+    from distributed import as_completed  # defers dask
 
     if kind not in ("encode", "decode"):
         raise UsageError(f"run_clips: kind is 'encode' or 'decode', not {kind!r}")
     params = dict(params or {})
     read_options = dict(read_options or {})
     if kind == "encode":
-        from ..codec import EncodeParams
-
         EncodeParams(**params).check()
     results: list[ClipResult | None] = [None] * len(jobs)
     notes: dict[int, str] = {}
@@ -831,8 +797,6 @@ def _input_payload(path: str, read_options: dict):
     a folder or a glob (read here with the same options)."""
     if Path(path).is_file():
         return Path(path).read_bytes()
-    from .. import io
-
     return io.read(path, **read_options)
 
 
@@ -864,9 +828,6 @@ def _exist(paths: list[str]) -> list[bool]:
 
 def _finish(kind: str, inp: str, out: str, res: dict, force: bool, sent: bool) -> ClipResult:
     """Write a finished clip's output (when it came back as bytes) and say how it went."""
-    from .. import metrics
-    from ..runtime.files import write_bytes
-
     if not res.get("ok"):
         return ClipResult(inp, out, False, error=res["error"], error_type=res["error_type"],
                           exit_code=res["exit_code"], sent=sent, detail=res)
@@ -886,9 +847,7 @@ def _finish(kind: str, inp: str, out: str, res: dict, force: bool, sent: bool) -
 
 
 def _stream_name(path: str) -> str:
-    from ..cli.base import animation_stem
-
-    return animation_stem(str(path)) + ".smsh"
+    return io.animation_stem(str(path)) + ".smsh"
 
 
 def encode_many(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike, *, client,

@@ -13,8 +13,11 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from .. import io
 from ..animation import Animation
-from ..errors import UnreadableFileError
+from ..bench.rd import read_rows
+from ..errors import InputError, UnreadableFileError, UsageError
+from ..runtime.files import atomic_path
 from .data import BIT_PARTS, ReportData, frame_bits, lr_vertex_map, report_data
 from .page import MB, RenderedReport, render
 from .player import FramePlan, plan_frames, player_payload
@@ -92,9 +95,6 @@ def report(original, stream, output, *, decoded: Animation | None = None,
     UsageError
         For bad options, an existing output without ``force``, or a budget too small.
     """
-    from .. import io
-    from ..runtime.files import atomic_path
-
     sources = {}
     if not isinstance(original, Animation):
         sources["original"] = str(original)
@@ -103,20 +103,14 @@ def report(original, stream, output, *, decoded: Animation | None = None,
     if where:
         sources["stream"] = where
     if not budget_mb > 0:
-        from ..errors import UsageError
-
         raise UsageError(f"the size budget must be positive, got {budget_mb} MB")
     rows = None
     if rd is not None:
-        from ..bench.rd import read_rows
-
         try:
             rows = read_rows(rd)
         except OSError as exc:
             raise UnreadableFileError(f"{rd}: {exc.strerror or exc}") from None
         except (KeyError, ValueError) as exc:
-            from ..errors import InputError
-
             raise InputError(f"{rd}: not an rd.csv of spectramesh bench rd ({exc})") from None
         sources["rd"] = str(rd)
     output = Path(os.fspath(output))

@@ -14,6 +14,9 @@ import numpy as np
 
 from .. import metrics
 from ..animation import Animation
+from ..bitstream import SectionTag
+from ..codec import ParsedStream, decode, stream_info
+from ..codec.ghost import GhostDecoder, is_ghost_stream
 from ..errors import InconsistentFramesError
 
 #: Parts of the stream that bits per frame are attributed to, in drawing order.
@@ -80,8 +83,6 @@ def frame_bits(stream, total_bytes: int) -> dict[str, np.ndarray]:
     dict of (F,) float64
         Keys :data:`BIT_PARTS`; all of them together sum to 8 times the stream's bytes.
     """
-    from ..bitstream import SectionTag
-
     p = stream.params
     n = p.n_frames
     sizes = stream.section_sizes()
@@ -139,8 +140,6 @@ def report_data(original: Animation, data: bytes, *, decoded: Animation | None =
     FormatError
         When ``data`` is not a valid stream.
     """
-    from ..codec import ParsedStream, decode, stream_info
-
     info = stream_info(data)
     if (info["frames"], info["vertices"], info["faces"]) != (
             original.n_frames, original.n_vertices, original.n_faces):
@@ -188,8 +187,6 @@ def report_data(original: Animation, data: bytes, *, decoded: Animation | None =
         "sted": st.per_frame,
         "rms_bbox": np.sqrt(np.mean(dist * dist, axis=1)) * scale,
     }
-    from ..codec.ghost import GhostDecoder, is_ghost_stream
-
     # a ghost stream's frames are coded in its inner stream; its full-resolution part
     # (connectivity, detail key-frames) is spread over all frames with the other overhead
     stream = GhostDecoder(data).inner if is_ghost_stream(data) else ParsedStream(data)

@@ -74,7 +74,7 @@ def plan_frames(n_frames: int, n_vertices: int, n_faces: int, budget: int,
 
 def colormap_lut(name: str = COLORMAP) -> np.ndarray:
     """Return ``(256, 3) uint8``: the colour of each level of a map."""
-    import matplotlib
+    import matplotlib  # defers matplotlib
 
     cmap = matplotlib.colormaps[name]
     return np.round(255 * cmap(np.linspace(0.0, 1.0, 256))[:, :3]).astype(np.uint8)

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..baselines import codec_label
+from ..bench.bdrate import pareto_front
+from ..bench.plots import codec_style
 from .data import BIT_PARTS, ReportData
 
 _LEFT, _RIGHT = 0.075, 0.985  # figure fractions of every frame axis: the charts align
@@ -43,10 +46,10 @@ class Chart:
 
 
 def _pyplot():
-    import matplotlib
+    import matplotlib  # defers matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # defers matplotlib
 
     return plt
 
@@ -54,7 +57,7 @@ def _pyplot():
 def _svg_text(fig, salt: str) -> str:
     """The figure as inline SVG: text kept as text (small, selectable), no date, no size
     attributes (the page's CSS sizes it), ids salted per chart (several share a page)."""
-    import matplotlib
+    import matplotlib  # defers matplotlib
 
     buf = io.StringIO()
     with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": salt}):
@@ -183,11 +186,8 @@ def rd_chart(rows: list[dict], sequence: str, point: dict) -> Chart:
     point : dict
         ``bpvf``, ``kg``, ``lr``, ``sted`` of this stream.
     """
-    from ..bench.bdrate import pareto_front
-    from ..bench.plots import _STYLE, _label
-
     plt = _pyplot()
-    from matplotlib.ticker import FormatStrFormatter
+    from matplotlib.ticker import FormatStrFormatter  # defers matplotlib
 
     charts = [("kg", "KG (%)"), ("lr", "LR (ARAP energy)"), ("sted", "STED")]
     fig, axes = plt.subplots(1, 3, figsize=(_WIDTH, 3.3))
@@ -198,12 +198,12 @@ def rd_chart(rows: list[dict], sequence: str, point: dict) -> Chart:
             pts = [r for r in rows if r["codec"] == codec]
             rate = np.array([r["bpvf"] for r in pts], dtype=float)
             dist = np.array([r[metric] for r in pts], dtype=float)
-            colour, marker = _STYLE.get(codec, ("tab:gray", "x"))
+            colour, marker = codec_style(codec)
             ax.scatter(rate, dist, marker=marker, s=16, facecolors="none", edgecolors=colour,
                        linewidths=0.8, zorder=3)
             fr, fd = pareto_front(rate, dist)
             (h,) = ax.plot(fr, fd, color=colour, lw=1.2, marker=marker, ms=3.5, zorder=2)
-            handles.setdefault(_label(codec), h)
+            handles.setdefault(codec_label(codec), h)
         if point.get(metric, 0) > 0 and point.get("bpvf", 0) > 0:
             (h,) = ax.plot([point["bpvf"]], [point[metric]], marker="*", ms=15, color="gold",
                            mec="black", mew=1.0, ls="none", zorder=5)

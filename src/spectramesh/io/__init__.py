@@ -19,8 +19,10 @@ the one exception, and it returns the index map in ``extras['authored_to_welded'
 
 from __future__ import annotations
 
+import glob
 import importlib
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..animation import Animation
@@ -41,19 +43,66 @@ _FORMATS = {
     "usd": ("usd", "read_usd", "write_usd", False, False),
 }
 
-_SUFFIXES = {
-    ".npz": "npz",
-    ".obj": "obj",
-    ".pc2": "pc2",
-    ".mdd": "mdd",
-    ".glb": "gltf",
-    ".gltf": "gltf",
-    ".usd": "usd",
-    ".usda": "usd",
-    ".usdc": "usd",
-    ".usdz": "usd",
-}
-_ARCHIVES = (".tar", ".tar.gz", ".tgz", ".tar.xz", ".txz", ".tar.bz2")
+
+@dataclass(frozen=True)
+class FileSuffix:
+    """A suffix of the animation files spectramesh reads and writes (a row of
+    :data:`FILE_SUFFIXES`).
+
+    Attributes
+    ----------
+    suffix : str
+        ``".npz"``, ``".tar.gz"``, ...
+    format : str
+        The format that handles it (a name :func:`format_of` returns).
+    one_file : bool
+        Written whole into one file (not a folder, not a single OBJ frame).
+    self_contained : bool
+        That file holds the whole animation: no companion mesh (point caches need
+        one), so it can travel through a pipe.
+    listed : bool
+        One of the spellings the command line lists (``.tgz``, ``.txz``, ``.tar.bz2``,
+        ``.usdz`` are read and written but not listed).
+    """
+
+    suffix: str
+    format: str
+    one_file: bool
+    self_contained: bool
+    listed: bool
+
+    @property
+    def name(self) -> str:
+        """The suffix without its dot, as ``--format`` takes it: ``"tar.gz"``."""
+        return self.suffix[1:]
+
+
+#: Every suffix of an animation file, in the order the command line lists them.
+FILE_SUFFIXES = (
+    FileSuffix(".npz", "npz", True, True, True),
+    FileSuffix(".glb", "gltf", True, True, True),
+    FileSuffix(".gltf", "gltf", True, True, True),
+    FileSuffix(".usd", "usd", True, True, True),
+    FileSuffix(".usda", "usd", True, True, True),
+    FileSuffix(".usdc", "usd", True, True, True),
+    FileSuffix(".usdz", "usd", True, True, False),
+    FileSuffix(".pc2", "pc2", True, False, True),
+    FileSuffix(".mdd", "mdd", True, False, True),
+    FileSuffix(".obj", "obj", False, False, False),
+    FileSuffix(".tar", "objtar", True, True, True),
+    FileSuffix(".tar.gz", "objtar", True, True, True),
+    FileSuffix(".tar.xz", "objtar", True, True, True),
+    FileSuffix(".tgz", "objtar", True, True, False),
+    FileSuffix(".txz", "objtar", True, True, False),
+    FileSuffix(".tar.bz2", "objtar", True, True, False),
+)
+
+# the suffix of one file (``Path.suffix``) -> its format; the archives of OBJ files, whose
+# suffix may have two dots
+_SUFFIXES = {s.suffix: s.format for s in FILE_SUFFIXES if s.format != "objtar"}
+_ARCHIVES = tuple(s.suffix for s in FILE_SUFFIXES if s.format == "objtar")
+# every suffix, longest first (for names without it)
+_BY_LENGTH = tuple(sorted((s.suffix for s in FILE_SUFFIXES), key=len, reverse=True))
 
 
 def format_of(path: str | os.PathLike, *, for_writing: bool = False) -> str:
@@ -82,6 +131,49 @@ def format_of(path: str | os.PathLike, *, for_writing: bool = False) -> str:
         f"{s}: unknown animation format {suffix or '(no extension)'!r}; "
         "known: .npz, .obj, folder/glob/.tar of .obj, .pc2, .mdd, .glb, .gltf, .usd[a|c]"
     )
+
+
+def animation_stem(path: str) -> str:
+    """The name of an animation input without its format suffix (``walk_obj.tar.xz`` ->
+    ``walk_obj``); a folder's own name."""
+    p = Path(path.rstrip("/" + os.sep) or path)
+    name = p.name
+    low = name.lower()
+    for suffix in _BY_LENGTH:
+        if low.endswith(suffix) and len(name) > len(suffix):
+            return name[: -len(suffix)]
+    return name
+
+
+def input_size(path: str) -> int:
+    """Bytes of a file, of a folder's files, or of the files a glob matches."""
+    p = Path(path)
+    if p.is_file():
+        return p.stat().st_size
+    if p.is_dir():
+        return sum(f.stat().st_size for f in p.rglob("*") if f.is_file())
+    return sum(os.path.getsize(f) for f in glob.glob(path) if os.path.isfile(f))
+
+
+def read_file_bytes(path: str | os.PathLike) -> bytes:
+    """Return the bytes of the file ``path`` (a stream, say).
+
+    Raises
+    ------
+    UnreadableFileError
+        No such file, or a folder.
+    EnvironmentFault
+        The system refused the read (permission denied, an I/O error, a file that
+        vanished).
+    """
+    if not Path(path).exists():
+        raise UnreadableFileError(f"{path}: no such file")
+    try:
+        return Path(path).read_bytes()
+    except IsADirectoryError:
+        raise UnreadableFileError(f"{path}: is a folder") from None
+    except OSError as exc:  # permission denied, an I/O error, a file that vanished
+        raise fault_from_oserror(path, exc, "read") from None
 
 
 def _handler(fmt: str, which: int):
@@ -158,4 +250,5 @@ def write(path: str | os.PathLike, animation: Animation, *, force: bool = False,
         _handler(fmt, 1)(tmp, animation, **options)
 
 
-__all__ = ["Animation", "read", "write", "format_of"]
+__all__ = ["FILE_SUFFIXES", "Animation", "FileSuffix", "animation_stem", "format_of",
+           "input_size", "read", "read_file_bytes", "write"]

@@ -10,8 +10,15 @@ from __future__ import annotations
 
 import io
 import json
+import resource
 import sys
 from pathlib import Path
+
+import numpy as np
+
+from ..errors import EnvironmentFault, SpectrameshError
+from ..runtime.parallel import die_with_parent
+from .usd import read_here
 
 
 def _address_space() -> int:
@@ -27,20 +34,12 @@ def _address_space() -> int:
 
 
 def main(argv: list[str]) -> int:
-    from ..runtime.parallel import die_with_parent
-
     die_with_parent()
-    import numpy as np
-
-    from ..errors import EnvironmentFault, SpectrameshError
-    from .usd import read_here
-
     opts = json.loads(argv[0])
     if opts.get("memory"):
-        import resource
-
-        import pxr.Usd  # noqa: F401 - imported (and mapped) before the limit
-        import pxr.UsdGeom  # noqa: F401
+        # defers usd to here: imported (and mapped) before the limit
+        import pxr.Usd  # noqa: F401
+        import pxr.UsdGeom  # noqa: F401 - defers usd
 
         _, hard = resource.getrlimit(resource.RLIMIT_AS)
         # The allowance is on top of this process's address space after its imports

@@ -46,6 +46,7 @@ import pygltflib
 import scipy.sparse
 from scipy.spatial.transform import Rotation
 
+from .._version import __version__
 from ..animation import Animation
 from ..errors import InputError, UnreadableFileError
 
@@ -1045,8 +1046,6 @@ def write_gltf(path, animation: Animation, *, file_name: str | None = None,
                                                    interpolation="STEP"))
         channels.append(pygltflib.AnimationChannel(
             sampler=0, target=pygltflib.AnimationChannelTarget(node=0, path="weights")))
-
-    from .._version import __version__
 
     name = animation.name or "animation"
     g = pygltflib.GLTF2(

@@ -13,6 +13,7 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+from numpy.lib import format as npy
 
 from ..animation import Animation
 from ..errors import ENVIRONMENT_ERRNOS, UnreadableFileError
@@ -47,8 +48,6 @@ MAX_RATIO = 1100
 def _check_members(zf: zipfile.ZipFile, path: Path) -> None:
     """Refuse, before numpy allocates or unpickles anything, a member that holds Python
     objects or declares more data than the archive can hold."""
-    from numpy.lib import format as npy
-
     for info in zf.infolist():
         key = info.filename.removesuffix(".npy")
         if info.file_size > MAX_RATIO * max(info.compress_size, 1) + 4096:

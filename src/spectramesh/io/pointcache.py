@@ -27,6 +27,8 @@ import numpy as np
 
 from ..animation import Animation
 from ..errors import InconsistentFramesError, InputError, UnreadableFileError, UsageError
+from . import read as read_animation
+from . import write as write_animation
 
 PC2_MAGIC = b"POINTCACHE2\0"
 _PC2_HEADER = np.dtype([("magic", "S12"), ("version", "<i4"), ("points", "<i4"),
@@ -190,9 +192,7 @@ def _faces_for(path: Path, n_points: int, mesh, faces) -> np.ndarray:
                     f"same vertices, e.g. .obj or .npz) or faces= (no {companion.name} beside "
                     "it)")
             mesh = companion
-        from . import read
-
-        base = read(mesh)
+        base = read_animation(mesh)
         faces, source, n_mesh = base.faces, str(mesh), base.n_vertices
         if n_mesh != n_points:
             raise InconsistentFramesError(
@@ -319,10 +319,8 @@ def _write_cache(path, header: bytes, X: np.ndarray, animation: Animation, write
             # Name the mesh after the final output, not the temporary file being written.
             m = _ATOMIC_TMP.match(path.name)
             mesh_path = path.with_name((m["stem"] if m else path.stem) + ".obj")
-        from . import write
-
         existed = Path(mesh_path).exists()
-        write(mesh_path, Animation(animation.vertices[:1], animation.faces), force=force)
+        write_animation(mesh_path, Animation(animation.vertices[:1], animation.faces), force=force)
     try:
         with open(path, "wb") as fh:
             fh.write(header)

@@ -8,13 +8,19 @@ Writing stores float32 points, so a round trip rounds positions to float32.
 
 from __future__ import annotations
 
+import io as _io
+import json
 import os
 import shutil
+import signal
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .. import errors
 from ..animation import Animation
 from ..errors import (
     EmptyAnimationError,
@@ -25,12 +31,14 @@ from ..errors import (
     UnreadableFileError,
     UsageError,
 )
+from ..runtime.parallel import child_env
+from ..runtime.sizes import parse_size
 from .obj import fan_triangles
 
 
 def _pxr():
     # usd-core is heavy to import: only when a USD file is used.
-    from pxr import Sdf, Usd, UsdGeom, Vt
+    from pxr import Sdf, Usd, UsdGeom, Vt  # defers usd
 
     return Sdf, Usd, UsdGeom, Vt
 
@@ -97,15 +105,13 @@ def read_usd(path: str | os.PathLike, *, prim: str | None = None, world: bool = 
             except OSError:
                 size = 0
             memory_limit = USD_MEMORY_BASE + USD_MEMORY_PER_BYTE * size
-        from ..runtime.sizes import parse_size
-
         return _read_isolated(path, prim, world, fps, parse_size(memory_limit))
     return read_here(path, prim, world, fps)
 
 
 def read_here(path: Path, prim, world: bool, fps) -> Animation:
     """:func:`read_usd` in this process (what the isolated reader runs)."""
-    from pxr import Tf
+    from pxr import Tf  # defers usd
 
     try:
         return _read_usd(path, prim, world, fps)
@@ -121,15 +127,6 @@ def read_here(path: Path, prim, world: bool, fps) -> Animation:
 def _read_isolated(path: Path, prim, world: bool, fps, memory: int) -> Animation:
     """Run :func:`read_here` in a child process under an address-space limit of
     ``memory`` bytes (0: none); a crash of usd-core there is a bad file."""
-    import io as _io
-    import json
-    import signal
-    import subprocess
-    import sys
-
-    from .. import errors
-    from ..runtime.parallel import child_env
-
     args = json.dumps({"path": str(path), "prim": prim, "world": bool(world), "fps": fps,
                        "memory": int(memory)})
     # One USD worker thread and two malloc arenas: the address space then does not grow
@@ -312,7 +309,7 @@ def write_usd(path: str | os.PathLike, animation: Animation, **_ignored) -> None
 
 def _write_usdz(path: Path, animation: Animation) -> None:
     Sdf, _, _, _ = _pxr()
-    from pxr import UsdUtils
+    from pxr import UsdUtils  # defers usd
 
     tmpdir = Path(tempfile.mkdtemp(prefix=".spectramesh-usdz-", dir=path.parent))
     try:
