@@ -14,19 +14,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spectramesh.fuzz.driver import (
-    _SELFTEST,
-    TARGETS,
-    _Runner,
-    check_case,
-    fuzz,
-    load_corpus,
-    mutate,
-    parse_sections,
-    seal,
-    seed_streams,
-    target_of,
-)
+from spectramesh.fuzz.driver import fuzz, target_of
+from spectramesh.fuzz.mutators import mutate, parse_sections, seal
+from spectramesh.fuzz.sandbox import _SELFTEST, TARGETS, Runner, check_case
+from spectramesh.fuzz.stream import load_corpus, seed_streams
 
 FUZZ = Path(__file__).parent / "fuzz"
 CASE_SECONDS = 10.0
@@ -39,7 +30,7 @@ def seeds() -> list[bytes]:
 
 def _bounded(data: bytes, target: str = "smsh"):
     """check_case in this process with an interval timer as the time bound."""
-    from spectramesh.fuzz.driver import CaseTimeout
+    from spectramesh.fuzz.outcomes import CaseTimeout
 
     def on_alarm(signum, frame):
         raise CaseTimeout()
@@ -78,7 +69,7 @@ def test_random_bytes_raise_only_format_errors(data):
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.binary(min_size=0, max_size=200))
 def test_random_bytes_behind_a_valid_header_raise_only_format_errors(data):
-    from spectramesh.fuzz.driver import Parsed, Section
+    from spectramesh.fuzz.mutators import Parsed, Section
 
     case = seal(Parsed(1, 0, 0, [Section(1, 1, data[:20]), Section(2, 1, data[20:])]))
     _assert_ok(_bounded(case), case)
@@ -119,7 +110,7 @@ def selftest_env(monkeypatch):
 def test_driver_bounds_each_case(selftest_env, what, signature):
     """A case that loops, allocates past the bound or kills its worker is a failure, and
     the next case runs in a fresh worker."""
-    runner = _Runner(case_seconds=1.0, memory_mb=1024)
+    runner = Runner(case_seconds=1.0, memory_mb=1024)
     try:
         t0 = time.perf_counter()
         res = runner.run(_SELFTEST + what.encode())
@@ -131,7 +122,7 @@ def test_driver_bounds_each_case(selftest_env, what, signature):
 
 
 def test_driver_kills_a_worker_deaf_to_its_timer(selftest_env):
-    runner = _Runner(case_seconds=0.5, memory_mb=1024, hard_seconds=2.5)
+    runner = Runner(case_seconds=0.5, memory_mb=1024, hard_seconds=2.5)
     runner.run(b"")  # the worker's start-up (imports) is not part of the bound
     try:
         t0 = time.perf_counter()

@@ -17,7 +17,7 @@ import numpy as np
 import spectramesh
 from spectramesh.animation import Animation
 from spectramesh.codec.params import DecoderFlags
-from spectramesh.fuzz.driver import seed_streams
+from spectramesh.fuzz.stream import seed_streams
 from spectramesh.samples import synthetic
 
 HERE = Path(__file__).parent / "corpus"

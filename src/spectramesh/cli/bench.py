@@ -15,6 +15,7 @@ def register(sub) -> None:
     bsub = s.add_subparsers(dest="bench_command", metavar="BENCH", parser_class=type(s))
     s.set_defaults(func=lambda args: _missing(s))
 
+    # defers the codec (numpy/scipy) from this module's import to the parser's build
     from ..baselines import CODECS
 
     r = bsub.add_parser("rd", help="rate-distortion sweep of every codec on the inputs")
@@ -39,7 +40,7 @@ def _missing(parser) -> int:
 
 
 def _cmd_rd(args) -> int:
-    from ..bench.rd import read_rows, run_rd
+    from ..bench.rd import read_rows, run_rd  # defers the codec (numpy/scipy): start-up
 
     codecs = None
     if args.codecs:

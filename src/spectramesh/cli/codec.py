@@ -320,9 +320,8 @@ def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force
 
 def _stream_times(data: bytes):
     """The frame times a stream carries (METADATA), or None."""
-    # defers the codec (numpy/scipy): start-up
-    from ..codec.decoder import ParsedStream
-    from ..codec.ghost import GhostDecoder, is_ghost_stream
+    from ..codec.decoder import ParsedStream  # defers the codec (numpy/scipy): start-up
+    from ..codec.ghost import GhostDecoder, is_ghost_stream  # defers the codec: start-up
 
     s = GhostDecoder(data).inner if is_ghost_stream(data) else ParsedStream(data)
     return s.times

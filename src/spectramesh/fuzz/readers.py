@@ -19,10 +19,12 @@ Python objects), header fields of point caches, members of tar archives.
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import io as _io
 import json
 import re
+import shutil
 import struct
 import tarfile
 import tempfile
@@ -31,6 +33,14 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from .. import io
+from ..animation import Animation
+from ..errors import EnvironmentFault, InputError
+from ..io.usd import USD_MEMORY_PER_BYTE
+from ..samples import sample_path, synthetic
+from .mutators import mutate_payload
+from .outcomes import NUMBERS
 
 __all__ = ["READER_TARGETS", "UNSAFE_HINTS", "check_reader", "mutate_file", "seed_files"]
 
@@ -80,10 +90,6 @@ def seed_files() -> dict[str, list[bytes]]:
     PC2 and MDD seeds are of the mesh :func:`companion_mesh` gives, so that the fuzz
     worker reads them with that mesh's faces.
     """
-    from .. import io
-    from ..animation import Animation
-    from ..samples import sample_path, synthetic
-
     V, F = synthetic.icosphere(1)
     anims = [synthetic.bend_animation(V, F, frames=4)]
     a = synthetic.bend_animation(V, F, frames=3, seed=1)
@@ -114,8 +120,6 @@ def seed_files() -> dict[str, list[bytes]]:
 
 def companion_mesh() -> bytes:
     """The OBJ whose faces the PC2 and MDD cases are read with."""
-    from ..samples import synthetic
-
     V, F = synthetic.icosphere(1)
     lines = [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in V]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in F]
@@ -247,8 +251,6 @@ def _mutate_npz(b: bytes, rng: np.random.Generator) -> bytes:
             struct.unpack_from("<I", data, 8)[0]
         start = 10 if data[6] == 1 else 12
         try:
-            import ast
-
             hdr = ast.literal_eval(data[start:start + hlen].decode("latin1"))
             payload = data[start + hlen:]
             which = int(rng.integers(3))
@@ -275,9 +277,7 @@ def _mutate_npz(b: bytes, rng: np.random.Generator) -> bytes:
     elif op == 3:
         name = name.replace("vertices", "faces") if "vertices" in name else "vertices.npy"
     else:  # damage the member's bytes; the zip's CRC is recomputed below
-        from .driver import _mutate_payload
-
-        data = _mutate_payload(data, rng, [])
+        data = mutate_payload(data, rng, [])
     if data is not None:
         members[i] = (name, data)
     out = _io.BytesIO()
@@ -342,12 +342,10 @@ def mutate_file(data: bytes, target: str, rng: np.random.Generator,
                 donors: list[bytes]) -> tuple[bytes, str]:
     """Return a damaged copy of a ``target`` file and the strategy that made it
     (``"format"``: format-aware, ``"bytes"``: the stream fuzzer's byte changes)."""
-    from .driver import _mutate_payload
-
     out = data
     for _ in range(int(rng.choice([1, 1, 2, 3]))):
         if rng.random() < 0.35:
-            out = _mutate_payload(out, rng, donors)
+            out = mutate_payload(out, rng, donors)
             strategy = "bytes"
             continue
         strategy = "format"
@@ -362,7 +360,7 @@ def mutate_file(data: bytes, target: str, rng: np.random.Generator,
         elif target == "objtar":
             out = _mutate_tar(out, rng)
         else:  # usdc: a binary crate file; its own structure is USD's to check
-            out = _mutate_payload(out, rng, donors)
+            out = mutate_payload(out, rng, donors)
             strategy = "bytes"
     return out, strategy
 
@@ -383,8 +381,6 @@ class ReaderWorkspace:
         return self.dir / f"case{READER_TARGETS[target]}"
 
     def close(self) -> None:
-        import shutil
-
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
@@ -397,10 +393,8 @@ def _nothing():
 def _usd_memory_cap(size: int):
     """The isolated USD reader's memory allowance, here in the worker: the address space
     now plus what spectramesh.io.usd grants beyond usd-core's own import, for one read."""
-    from ..io.usd import USD_MEMORY_PER_BYTE
-
     try:
-        import resource
+        import resource  # defers resource: POSIX only
 
         with open("/proc/self/status") as fh:
             vm = next(int(line.split()[1]) << 10 for line in fh if line.startswith("VmSize:"))
@@ -422,9 +416,6 @@ def check_reader(data: bytes, target: str, ws: ReaderWorkspace):
     """Read ``data`` as a ``target`` file as the contract demands; return
     ``(outcome, signature, deep)``, outcome ``"ok"``, an InputError subclass's name, or
     ``"FAIL"`` (raised as an AssertionError with the reason, for the caller to record)."""
-    from .. import io
-    from ..errors import EnvironmentFault, InputError
-
     path = ws.path(target)
     path.write_bytes(data)
     opts = {}
@@ -450,9 +441,7 @@ def check_reader(data: bytes, target: str, ws: ReaderWorkspace):
         if not msg.strip():
             raise AssertionError(f"{type(exc).__name__} without a message") from exc
         msg = msg.replace(str(path), "<file>").replace(str(ws.dir), "<dir>")
-        from .driver import _NUMBERS
-
-        sig = f"{type(exc).__name__}|{target}|{_NUMBERS.sub('#', msg)[:120]}"
+        sig = f"{type(exc).__name__}|{target}|{NUMBERS.sub('#', msg)[:120]}"
         first = any(s in low for s in ("not a", "no such", "magic", "truncated", "not utf"))
         return type(exc).__name__, sig, not first
     X = anim.vertices
