@@ -1,4 +1,5 @@
-"""The quality figures of one benchmark point, as :func:`spectramesh.cli.evaluate` defines them."""
+"""The quality figures of one benchmark point, as :func:`spectramesh.metrics.quality.evaluate`
+defines them."""
 
 from __future__ import annotations
 
@@ -25,8 +26,8 @@ def quality(original, decoded) -> dict:
     Returns
     -------
     dict
-        The values :func:`spectramesh.cli.evaluate` reports under the same keys (LR over
-        1-ring neighbourhoods, STED with its default parameters).
+        The values :func:`spectramesh.metrics.quality.evaluate` reports under the same keys
+        (LR over 1-ring neighbourhoods, STED with its default parameters).
     """
     A, B, F = original.vertices, decoded.vertices, original.faces
     lr, lr_rel = _lr_pair(A, B, F)
