@@ -24,7 +24,7 @@ def decode(data, **options) -> Animation:
 
 def report(original, stream, output, **options):
     """Write the HTML report of a stream; see :func:`spectramesh.htmlreport.report`."""
-    from .htmlreport import report as _report  # defers the report (scipy, matplotlib)
+    from .htmlreport import report as _report  # defers the report (the codec, scipy)
 
     return _report(original, stream, output, **options)
 

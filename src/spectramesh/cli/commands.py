@@ -199,8 +199,8 @@ def _add_report_command(sub) -> None:
 
 
 def _cmd_report(args) -> int:
-    from ..htmlreport import report  # defers scipy: start-up
-    from ..htmlreport.page import ordinal  # defers scipy: start-up
+    from ..htmlreport import report  # defers the codec and scipy: start-up
+    from ..htmlreport.page import ordinal  # defers the codec and scipy: start-up
 
     t0 = time.perf_counter()
     res = report(args.original, args.stream, args.output, rd=args.rd,
