@@ -203,7 +203,7 @@ def test_guarded_decoding_steps_overflow_silently():
     compute quietly; the inf/NaN they produce are refused by every step's checks."""
     import warnings
 
-    from spectramesh.codec.decoder import _guard
+    from spectramesh.codec.decoder import guard as _guard
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -539,7 +539,7 @@ def _float_field_cases(data: bytes, keyframes: bool = False):
     """Every section with every 8 bytes that read as a plausible float (a step, an origin,
     a frame rate, a time) replaced by an extreme value, CRCs re-sealed. KEYFRAMES only
     when ``keyframes``, else every other section."""
-    from spectramesh.fuzz.driver import _float_offsets
+    from spectramesh.fuzz.mutators import _float_offsets
 
     p = parse_sections(data)
     for i, sec in enumerate(p.sections):

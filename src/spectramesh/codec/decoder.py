@@ -124,10 +124,6 @@ def guard(fn, *args, where=("stream", None)):
                                  offset=where[1]) from exc
 
 
-#: The guard's old name (tests/test_fuzz.py takes it; the codec uses :func:`guard`).
-_guard = guard
-
-
 def frame_selection(frames, n_frames: int) -> np.ndarray:
     """Frame indices ``(n,) int64`` from None, a slice, a range or a sequence."""
     if frames is None:
