@@ -271,6 +271,9 @@ def mesh_file(tmp_path) -> Path:
     return path
 
 
+# The command line calls spectramesh.codec.encode; the baselines' and the fuzzer's own
+# bindings are not on its path (the exit code shows the patch was reached).
+@pytest.mark.patch_local
 @pytest.mark.parametrize("exc", [RuntimeError("boom"), KeyboardInterrupt()])
 def test_exception_mid_encode_leaves_nothing(tmp_path, mesh_file, monkeypatch, exc):
     from spectramesh import codec
@@ -293,6 +296,7 @@ def test_exception_mid_encode_leaves_nothing(tmp_path, mesh_file, monkeypatch, e
     assert out.read_bytes() == b"previous" and _leftovers(tmp_path) == []
 
 
+@pytest.mark.patch_local  # the command line's codec.encode, as above
 def test_output_that_appears_during_the_encode_is_not_clobbered(tmp_path, mesh_file,
                                                                 monkeypatch):
     from spectramesh import codec

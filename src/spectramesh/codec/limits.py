@@ -280,7 +280,7 @@ def ghost_memory(n_vertices: int, n_frames: int, transfers: int = 1) -> int:
 
 def check_ghost_limits(n_vertices: int, n_frames: int, limits: DecodeLimits | None, *,
                        transfers: int = 1) -> None:
-    """Refuse a ghost stream (``codec/ghost.py``) whose full mesh is beyond ``limits``.
+    """Refuse a ghost stream (``codec/ghost/``) whose full mesh is beyond ``limits``.
 
     The inner stream (the ghost) is checked by the inner decode itself; this bounds what
     the full mesh adds: its vertices, the ``n_frames`` decoded positions, and

@@ -75,7 +75,7 @@ def seed_streams() -> list[bytes]:
         for layout in ("trajectory", "shape"):
             out.append(encode(b, clusters=2, tool=tool, rank=3, layout=layout,
                               workers=1, **extra))
-    # Format 1.1 ghost stream (codec/ghost.py): a refined mesh coded through its ghost.
+    # Format 1.1 ghost stream (codec/ghost/): a refined mesh coded through its ghost.
     V, F = synthetic.icosphere(2)
     fine = refine(synthetic.bend_animation(V, F, frames=4, seed=4), levels=1, detail=1.0)
     out.append(encode(fine, ghost=160, tool="vertex", rank=2, workers=1))
