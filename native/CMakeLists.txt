@@ -1,0 +1,54 @@
+# libsmsh: the native decoder of .smsh streams (issue 21; in progress).
+#   cmake -S native -B native/build -DCMAKE_BUILD_TYPE=Release && cmake --build native/build
+#   -DSMSH_SANITIZE=ON: AddressSanitizer + UndefinedBehaviorSanitizer (make native-asan)
+cmake_minimum_required(VERSION 3.16)
+project(smsh VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(SMSH_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(SMSH_TESTS "Build the GoogleTest tests" ON)
+
+add_compile_options(-Wall -Wextra -Werror)
+if(SMSH_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all
+                      -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined -fno-sanitize-recover=all)
+endif()
+
+# Compiled once: into libsmsh.so (only the C API exported: a stable ABI, the C++ inside
+# hidden) and into the unit tests, which also test the internals.
+add_library(smsh_objects OBJECT
+  src/reader.cpp src/container.cpp src/entropy.cpp src/stream.cpp src/capi.cpp)
+target_include_directories(smsh_objects PUBLIC include PRIVATE src)
+set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
+                      CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+
+add_library(smsh SHARED $<TARGET_OBJECTS:smsh_objects>)
+target_include_directories(smsh PUBLIC include)
+set_target_properties(smsh PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION 0)
+
+add_executable(smsh-decode tools/smsh_decode.cpp)
+target_link_libraries(smsh-decode PRIVATE smsh)
+set_target_properties(smsh-decode PROPERTIES BUILD_RPATH "$ORIGIN")
+
+if(SMSH_TESTS)
+  find_package(GTest REQUIRED)
+  enable_testing()
+  add_executable(smsh_tests
+    tests/test_primitives.cpp tests/test_container.cpp tests/test_entropy.cpp
+    tests/test_api.cpp)
+  target_sources(smsh_tests PRIVATE $<TARGET_OBJECTS:smsh_objects>)
+  target_include_directories(smsh_tests PRIVATE include src)
+  target_link_libraries(smsh_tests PRIVATE GTest::gtest GTest::gtest_main)
+  target_compile_definitions(smsh_tests PRIVATE
+    SMSH_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/tests/data"
+    SMSH_FIXTURES="${CMAKE_CURRENT_SOURCE_DIR}/../tests/fixtures")
+  include(GoogleTest)
+  gtest_discover_tests(smsh_tests)
+endif()

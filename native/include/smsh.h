@@ -1,0 +1,187 @@
+/* libsmsh: a decoder of the .smsh animated-mesh stream format (docs/format.md).
+ *
+ * A C API with a stable ABI: an opaque handle, fixed status codes, structs whose layout
+ * is fixed forever (a later version adds new functions and structs, never changes
+ * these). Every function is safe on untrusted bytes: a defect of the stream is a status
+ * code with a one-line message, never a crash.
+ *
+ * Status today (issue 21, first slice): the container, PARAMS, CLUSTERS, TOOLS,
+ * METADATA, ISOLATED and GHOST sections are read and checked, the decoder limits are
+ * enforced at smsh_open, and the header, counts, clusters, frame times and the bit
+ * budget can be read. Faces and vertex positions are not decoded yet.
+ */
+#ifndef SMSH_H
+#define SMSH_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#if defined(__GNUC__)
+#pragma GCC visibility push(default) /* the C API is what libsmsh.so exports */
+#endif
+
+#define SMSH_API_VERSION 1 /* bumped when functions are added (never removed) */
+
+/* Status codes: fixed forever. 1-6 are the stream-defect classes of the Python
+ * decoder (spectramesh.errors, all FormatError: CLI exit code 4); 7 is its
+ * DecodeLimitError (exit code 6). */
+typedef enum smsh_status {
+    SMSH_OK = 0,
+    SMSH_ERR_TRUNCATED = 1,           /* TruncatedStreamError */
+    SMSH_ERR_BAD_MAGIC = 2,           /* BadMagicError */
+    SMSH_ERR_UNSUPPORTED_VERSION = 3, /* UnsupportedVersionError */
+    SMSH_ERR_CHECKSUM = 4,            /* ChecksumError */
+    SMSH_ERR_CORRUPT = 5,             /* CorruptStreamError */
+    SMSH_ERR_TRAILING_BYTES = 6,      /* TrailingBytesError */
+    SMSH_ERR_DECODE_LIMIT = 7,        /* DecodeLimitError: beyond the caller's limits */
+    SMSH_ERR_INVALID_ARGUMENT = 8,    /* a caller bug (UsageError): NULL, out of range */
+    SMSH_ERR_OUT_OF_MEMORY = 9,       /* the system refused an allocation */
+    SMSH_ERR_INTERNAL = 10            /* a bug of libsmsh: please report it */
+} smsh_status;
+
+/* The Python class name of a status ("CorruptStreamError", "DecodeLimitError", ...;
+ * "OK", "UsageError", "MemoryError", "InternalError"); never NULL. */
+const char *smsh_status_name(smsh_status status);
+/* The exit code of `spectramesh decode` for a status: 0, 4 (stream defects), 6 (limit),
+ * 2 (invalid argument), 1 (out of memory, internal). */
+int smsh_status_exit_code(smsh_status status);
+
+/* The status and the one-line message of the last call that failed in this thread
+ * (SMSH_OK and "" before any failure). The message names the field, the section and
+ * the byte offset, as the Python decoder's does; it stays valid until the next failing
+ * call in this thread. */
+smsh_status smsh_last_error(void);
+const char *smsh_last_error_message(void);
+
+/* ------------------------------------------------------------------ decoder limits */
+
+#define SMSH_NO_LIMIT UINT64_MAX
+
+/* What a stream may ask of the decoder (docs/format.md, "Decoder limits"). Layout
+ * fixed forever. */
+typedef struct smsh_limits {
+    uint64_t max_vertices;          /* default 2^22 */
+    uint64_t max_vertices_x_bases;  /* default max_memory / 32 */
+    uint64_t max_frames_x_vertices; /* default max_memory / 32 */
+    uint64_t max_memory;            /* bytes, default 4 GiB */
+} smsh_limits;
+
+/* The Python decoder's defaults, safe for untrusted streams. */
+void smsh_limits_default(smsh_limits *limits);
+/* No limit at all (trusted streams only). */
+void smsh_limits_unlimited(smsh_limits *limits);
+/* Set max_memory, and the two products to max_memory / 32 (as --max-memory does). */
+void smsh_limits_set_max_memory(smsh_limits *limits, uint64_t bytes);
+
+/* --------------------------------------------------------------------- the stream */
+
+typedef struct smsh_stream smsh_stream; /* opaque */
+
+/* Read and check a whole stream: the container (magic, version, CRCs, sections), then
+ * the sections that describe it (PARAMS, CLUSTERS, TOOLS, ISOLATED, METADATA; of a ghost
+ * stream GHOST and its inner stream), in the Python decoder's order, so that a defect
+ * gives the same status as `spectramesh decode`. Then the decoder limits (NULL: the
+ * defaults) of opening it, before anything expensive (what the Python Decoder checks when
+ * it is created: one frame at a time, one cluster). The bytes are copied.
+ * On success *out is a handle for smsh_close; on failure *out is NULL. */
+smsh_status smsh_open(const void *data, size_t size, const smsh_limits *limits,
+                      smsh_stream **out);
+/* Release a handle (NULL is fine). */
+void smsh_close(smsh_stream *stream);
+
+/* Whether the stream uses the multi-resolution scheme (a GHOST section). */
+int smsh_is_ghost(const smsh_stream *stream);
+/* Format version of the stream (for a ghost stream: of its inner stream, as
+ * `spectramesh info` reports it). */
+void smsh_format_version(const smsh_stream *stream, int *major, int *minor);
+uint64_t smsh_stream_bytes(const smsh_stream *stream);
+uint32_t smsh_frames(const smsh_stream *stream);
+uint32_t smsh_vertices(const smsh_stream *stream); /* of the full mesh */
+uint32_t smsh_faces(const smsh_stream *stream);    /* of the full mesh */
+uint32_t smsh_clusters(const smsh_stream *stream); /* of the (inner) stream's CLUSTERS */
+/* Frames per second; 0 when unknown. */
+double smsh_fps(const smsh_stream *stream);
+/* PARAMS key-frame method (0 medoid, 1 average) and decoder flags (bit 0 deformation
+ * transfer, 1 re-impose, 2 frame choice), of the (inner) stream. */
+int smsh_keyframe_method(const smsh_stream *stream);
+int smsh_decoder_flags(const smsh_stream *stream);
+/* The clip name (UTF-8, not NUL-terminated inside: use *length), NULL when none. */
+const char *smsh_name(const smsh_stream *stream, size_t *length);
+/* Whether METADATA carries frame times; smsh_frame_times copies them (count must be
+ * smsh_frames()). */
+int smsh_has_frame_times(const smsh_stream *stream);
+smsh_status smsh_frame_times(const smsh_stream *stream, double *out, size_t count);
+/* The cluster of a frame, or -1 for a frame out of range. */
+int32_t smsh_frame_cluster(const smsh_stream *stream, uint32_t frame);
+
+typedef enum smsh_tool {
+    SMSH_TOOL_PREDICTIVE = 0,
+    SMSH_TOOL_SPECTRAL_PCA = 1,
+    SMSH_TOOL_VERTEX_PCA = 2
+} smsh_tool;
+
+/* One cluster of CLUSTERS (and TOOLS). Layout fixed forever. */
+typedef struct smsh_cluster_info {
+    uint32_t tool;        /* smsh_tool */
+    uint32_t frames;      /* frames labelled with this cluster */
+    int64_t key_frame;    /* the frame its key-frame reproduces, -1 for none */
+    uint32_t k_requested; /* basis size asked of the eigen-solver */
+    uint32_t k;           /* basis size (V for VERTEX_PCA) */
+    uint32_t bands;       /* frequency bands */
+    uint32_t reserved;    /* 0 */
+    double step_min, step_max;
+    /* trajectory block header (tools 1 and 2): 1 read, 0 none (PREDICTIVE, or an empty
+     * payload), -1 unreadable; layout -1 when not a known one (0 trajectory, 1 shape) */
+    int32_t block;
+    int32_t block_layout;
+    uint64_t block_rank;
+    double block_step;
+} smsh_cluster_info;
+
+smsh_status smsh_cluster(const smsh_stream *stream, uint32_t index, smsh_cluster_info *out);
+
+/* The bit budget of `spectramesh info`: payload bytes per section name in stream order
+ * (repeated tags summed), then for a ghost stream GHOST (its own fields),
+ * DETAIL_KEYFRAMES and "inner NAME" per inner entry, and "container" last (headers). */
+size_t smsh_budget_count(const smsh_stream *stream);
+smsh_status smsh_budget_entry(const smsh_stream *stream, size_t index, const char **name,
+                              uint64_t *bytes);
+
+/* What a full decode takes with one worker (docs/format.md "Decoder limits"). Layout
+ * fixed forever. */
+typedef struct smsh_cost {
+    uint64_t vertices, faces, clusters, frames, max_bases, vertices_x_bases,
+        frames_x_vertices, memory_bytes, workers, memory_per_worker;
+} smsh_cost;
+
+void smsh_decode_cost(const smsh_stream *stream, smsh_cost *out);
+/* SMSH_OK when a full decode is within `limits` (NULL: the defaults), else
+ * SMSH_ERR_DECODE_LIMIT with the message (smsh_last_error_message) naming the limit. */
+smsh_status smsh_check_limits(const smsh_stream *stream, const smsh_limits *limits);
+
+/* The ghost scheme (smsh_is_ghost): layout fixed forever. */
+typedef struct smsh_ghost_info {
+    uint32_t vertices;         /* ghost vertices g */
+    uint32_t faces;            /* the ghost's triangles (inner PARAMS) */
+    uint32_t detail_keyframes; /* D */
+    uint32_t reimpose;         /* 0 or 1 */
+    uint64_t inner_bytes;
+} smsh_ghost_info;
+
+smsh_status smsh_ghost(const smsh_stream *stream, smsh_ghost_info *out);
+/* The frame that detail key-frame d reproduces, or -1. */
+int64_t smsh_ghost_detail_frame(const smsh_stream *stream, uint32_t d);
+
+#if defined(__GNUC__)
+#pragma GCC visibility pop
+#endif
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* SMSH_H */
