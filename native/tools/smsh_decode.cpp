@@ -279,7 +279,9 @@ int main(int argc, char **argv) {
     smsh_limits_unlimited(&unlimited);
     smsh_stream *s = nullptr;
     smsh_status st = smsh_open(data.data(), data.size(), &unlimited, &s);
-    if (st != SMSH_OK) return error(smsh_status_exit_code(st), smsh_last_error_message());
+    // one line: the error class of the Python decoder, then what and where
+    if (st != SMSH_OK)
+        return error(smsh_status_exit_code(st), std::string(smsh_status_name(st)) + ": " + smsh_last_error_message());
     std::string out;
     info(s, inputs[0]).dump(out, 0);
     out += "\n";
