@@ -92,11 +92,11 @@ void open_stream(smsh_stream &s, const smsh_limits &lim) {
     smsh::Container c = smsh::read_container(data);
     s.ghost = smsh::has_ghost_section(c);
     if (!s.ghost) {
-        s.single = smsh::parse_single(data);
+        s.single = smsh::parse_single(data, std::move(c));
     } else {
-        s.g = smsh::parse_ghost(data);
+        s.g = smsh::parse_ghost(data, std::move(c));
         try {
-            s.single = smsh::parse_single(s.g.inner);
+            s.single = smsh::parse_single(s.g.inner, smsh::read_container(s.g.inner));
         } catch (const smsh::Error &e) {
             smsh::fail(e.status, "inner stream: " + e.message, "GHOST", int64_t(s.g.inner_at));
         }

@@ -187,8 +187,9 @@ struct Ghost {
 };
 
 Params read_params(Bytes payload, uint64_t offset);
-Single parse_single(Bytes data);
-Ghost parse_ghost(Bytes data);
+// `c` is read_container(data), read once by the caller.
+Single parse_single(Bytes data, Container c);
+Ghost parse_ghost(Bytes data, Container c);
 bool has_ghost_section(const Container &c);
 
 // Decoder limits (codec/limits.py): the cost of decoding every frame (streaming: one

@@ -322,9 +322,9 @@ bool has_ghost_section(const Container &c) {
                        [](const Section &s) { return s.tag == TAG_GHOST; });
 }
 
-Single parse_single(Bytes data) {
+Single parse_single(Bytes data, Container c) {
     Single s;
-    s.container = read_container(data);
+    s.container = std::move(c);
     auto tags = by_tag(s.container);
     for (uint16_t t : {TAG_PARAMS, TAG_CONNECTIVITY, TAG_KEYFRAMES, TAG_MOTION, TAG_CLUSTERS})
         if (tags[t].size() != 1)
@@ -390,9 +390,9 @@ std::vector<int64_t> decode_ints(Bytes blob, uint64_t count, uint64_t offset) {
 }
 }  // namespace
 
-Ghost parse_ghost(Bytes data) {
+Ghost parse_ghost(Bytes data, Container c) {
     Ghost g;
-    g.container = read_container(data);
+    g.container = std::move(c);
     auto tags = by_tag(g.container);
     for (uint16_t t : {TAG_PARAMS, TAG_CONNECTIVITY, TAG_GHOST})
         if (tags[t].size() != 1)
