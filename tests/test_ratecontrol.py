@@ -107,7 +107,7 @@ def test_target_lr(walker):
 
 
 def test_finer_target_costs_more_and_default_aims_at_the_documented_quality(walker):
-    from spectramesh.codec.params import DEFAULT_TARGET_KG
+    from spectramesh.codec.defaults import DEFAULT_TARGET_KG
 
     sizes = [len(_encode(walker, target_kg=t)[0]) for t in (2.0, 0.5)]
     assert sizes[0] < sizes[1]

@@ -2,9 +2,24 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from ._version import __version__
-from .animation import Animation
 from .errors import FormatError, InputError, SpectrameshError
+
+if TYPE_CHECKING:
+    from .animation import Animation
+
+
+def __getattr__(name: str):
+    """``spectramesh.Animation`` on first use: ``import spectramesh`` (and so the command
+    line's ``--version`` and ``--help``) loads no numpy."""
+    if name == "Animation":
+        from .animation import Animation  # defers numpy until an animation is made
+
+        globals()["Animation"] = Animation
+        return Animation
+    raise AttributeError(f"module 'spectramesh' has no attribute {name!r}")
 
 
 def encode(animation, **params) -> bytes:

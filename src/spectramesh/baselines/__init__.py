@@ -20,36 +20,63 @@ the vertex order included), ``decode(bytes) -> Animation`` reads it, and
 
 from __future__ import annotations
 
-from ..errors import UsageError
-from .base import CODEC_IDS, Codec
-from .draco import DracoPerFrame
-from .dynapack import Dynapack
-from .meshopt_codec import MeshoptDeltas
-from .pca import ShapePCA, TrajectoryPCA
-from .spectramesh_codec import Spectramesh, SpectrameshAuto
+from typing import TYPE_CHECKING
 
-#: every benchmarked codec by name, in the order tables and plots list them
-CODECS: dict[str, type[Codec]] = {
-    c.name: c for c in (Spectramesh, SpectrameshAuto, DracoPerFrame, MeshoptDeltas, ShapePCA,
-                        TrajectoryPCA, Dynapack)
-}
+from ..errors import UsageError
+
+if TYPE_CHECKING:
+    from .base import CODEC_IDS, Codec
+    from .draco import DracoPerFrame
+    from .dynapack import Dynapack
+    from .meshopt_codec import MeshoptDeltas
+    from .pca import ShapePCA, TrajectoryPCA
+    from .spectramesh_codec import Spectramesh, SpectrameshAuto
+
+#: every benchmarked codec's name, in the order tables and plots list them (the keys of
+#: :data:`CODECS`, known without loading a codec: ``spectramesh bench rd --help`` lists them)
+CODEC_NAMES = ("spectramesh", "spectramesh_auto", "draco", "meshopt", "shape_pca", "coddyac",
+               "dynapack")
+
+_LAZY = ("CODECS", "CODEC_IDS", "Codec", "DracoPerFrame", "Dynapack", "MeshoptDeltas",
+         "ShapePCA", "Spectramesh", "SpectrameshAuto", "TrajectoryPCA")
+
+
+def __getattr__(name: str):
+    """The codec classes and :data:`CODECS` (every benchmarked codec by name) on first use."""
+    if name not in _LAZY:
+        raise AttributeError(f"module 'spectramesh.baselines' has no attribute {name!r}")
+    # defers the codecs (numpy, scipy, DracoPy, meshopt, the codec) until one is used
+    from . import base, draco, dynapack, meshopt_codec, pca, spectramesh_codec
+
+    classes = (spectramesh_codec.Spectramesh, spectramesh_codec.SpectrameshAuto,
+               draco.DracoPerFrame, meshopt_codec.MeshoptDeltas, pca.ShapePCA,
+               pca.TrajectoryPCA, dynapack.Dynapack)
+    codecs = {c.name: c for c in classes}
+    if tuple(codecs) != CODEC_NAMES:
+        raise RuntimeError(f"CODEC_NAMES {CODEC_NAMES} differ from the codecs {tuple(codecs)}")
+    globals().update({c.__name__: c for c in classes}, CODECS=codecs, Codec=base.Codec,
+                     CODEC_IDS=base.CODEC_IDS)
+    return globals()[name]
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
 
 
 def get_codec(name: str) -> Codec:
     """Return an instance of the codec called ``name`` (a key of :data:`CODECS`)."""
-    try:
-        return CODECS[name]()
-    except KeyError:
-        raise UsageError(f"unknown codec {name!r}; known: {', '.join(CODECS)}") from None
+    if name not in CODEC_NAMES:
+        raise UsageError(f"unknown codec {name!r}; known: {', '.join(CODEC_NAMES)}")
+    return __getattr__("CODECS")[name]()
 
 
 def codec_label(name: str) -> str:
     """The name tables and plots show for the codec ``name`` (its class's ``label``; an
     unknown name as it is)."""
-    cls = CODECS.get(name)
+    cls = __getattr__("CODECS").get(name)
     return cls.label if cls is not None else name
 
 
-__all__ = ["CODECS", "CODEC_IDS", "Codec", "DracoPerFrame", "Dynapack", "MeshoptDeltas",
-           "ShapePCA", "Spectramesh", "SpectrameshAuto", "TrajectoryPCA", "codec_label",
-           "get_codec"]
+__all__ = ["CODECS", "CODEC_IDS", "CODEC_NAMES", "Codec", "DracoPerFrame", "Dynapack",
+           "MeshoptDeltas", "ShapePCA", "Spectramesh", "SpectrameshAuto", "TrajectoryPCA",
+           "codec_label", "get_codec"]

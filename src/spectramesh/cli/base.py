@@ -28,9 +28,6 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-from tqdm import tqdm
-
 from .. import io
 from ..errors import EnvironmentFault, InputError, OutputExistsError, SpectrameshError, UsageError
 from ..io import FILE_SUFFIXES, input_size
@@ -92,9 +89,24 @@ class Parser(argparse.ArgumentParser):
         return ns
 
 
-def add_json_option(parser: argparse.ArgumentParser, what: str = "one JSON object") -> None:
-    """Add ``--json`` (machine-readable output on stdout)."""
+class _PrettyJSON(argparse.Action):
+    """``--pretty``: ``--json``, indented for people."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=False, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        namespace.pretty = True
+        namespace.json = True
+
+
+def add_json_option(parser: argparse.ArgumentParser,
+                    what: str = "one JSON object per input, one per line") -> None:
+    """Add ``--json`` (JSON Lines on stdout: one compact object per input, the convention
+    of every command) and ``--pretty`` (the same objects indented, for people)."""
     parser.add_argument("--json", action="store_true", help=f"print {what} on stdout")
+    parser.add_argument("--pretty", action=_PrettyJSON,
+                        help="the --json objects indented, for people (implies --json)")
 
 
 def add_read_options(p: argparse.ArgumentParser, title: str | None = None) -> None:
@@ -143,6 +155,21 @@ def progress_enabled(args) -> bool:
         return False
 
 
+def broken_install(exc: ImportError) -> str:
+    """The message of an import that failed while a command ran: a broken or mixed
+    installation (the environment's fault, not the input's nor a bug), with what to try."""
+    name = getattr(exc, "name", None)
+    what = f"cannot import {name}" if name else "an import failed"
+    hint = ("reinstall spectramesh's dependencies in this environment "
+            f"({sys.executable} -m pip install --force-reinstall spectramesh)")
+    for var in ("PYTHONPATH", "PYTHONHOME"):
+        if os.environ.get(var):
+            hint = (f"{var} is set ({os.environ[var]}): it can make this Python import "
+                    f"another installation's packages; unset it, or {hint}")
+            break
+    return f"broken installation: {what} ({type(exc).__name__}: {exc}); {hint}"
+
+
 def error_line(exc: BaseException, where: str | None = None) -> tuple[int, str]:
     """Return the exit code of ``exc`` and the one line that reports it, its message
     preceded by ``where`` (the input) when given."""
@@ -153,24 +180,26 @@ def error_line(exc: BaseException, where: str | None = None) -> tuple[int, str]:
         exc = EnvironmentFault(exc.filename or "(file unknown)", exc, "access")
     if isinstance(exc, SpectrameshError):
         return exc.exit_code, f"spectramesh: error: {at}{exc}"
+    if isinstance(exc, ImportError):
+        return EnvironmentFault.exit_code, f"spectramesh: error: {at}{broken_install(exc)}"
     return 1, (f"spectramesh: internal error: {at}{type(exc).__name__}: {exc} "
                "(run with --debug for the traceback)")
 
 
 def json_default(o):
-    """``json.dumps`` hook for numpy scalars and arrays, and paths."""
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
+    """``json.dumps`` hook for numpy scalars and arrays (their ``tolist``: Python numbers
+    and lists; numpy itself is not imported for that), and paths."""
+    if type(o).__module__ == "numpy" and hasattr(o, "tolist"):
         return o.tolist()
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def emit_record(record: dict) -> None:
-    """Print one JSON object on one line of stdout (JSON Lines: one record per input)."""
-    print(json.dumps(record, default=json_default), flush=True)
+def emit_record(record: dict, pretty: bool = False) -> None:
+    """Print one JSON object on one line of stdout (JSON Lines: one record per input), or
+    indented over several lines with ``pretty``."""
+    print(json.dumps(record, default=json_default, indent=2 if pretty else None), flush=True)
 
 
 def display_name(path: str, *, output: bool = False) -> str:
@@ -227,6 +256,8 @@ class Progress:
         self.close()
         if not self.enabled:
             return
+        from tqdm import tqdm  # defers tqdm (0.1 s) to the first status line: start-up
+
         # No tqdm monitor thread: encode and decode fork worker processes, and a fork
         # should not copy a thread that may hold a lock.
         tqdm.monitor_interval = 0
@@ -416,9 +447,16 @@ def check_stdout() -> None:
 
 
 def write_output_bytes(data: bytes) -> None:
-    """Write ``data`` to stdout, whole."""
+    """Write ``data`` to stdout, whole, or raise :class:`BrokenPipeError`.
+
+    A write blocked on a full pipe whose reader then exits returns the bytes it had passed
+    on (65 536 of them) instead of failing, and ``BufferedWriter.write`` hands that count
+    back: one call would cut the output short and report success. Writing until every
+    byte is taken makes the next write meet the closed pipe (EPIPE)."""
     out = sys.stdout.buffer
-    out.write(data)
+    view = memoryview(data)
+    while view:
+        view = view[out.write(view):]
     out.flush()
 
 
@@ -516,6 +554,7 @@ def run_each(args, command: str, jobs: Sequence[Job],
     """
     codes = []
     as_json = bool(getattr(args, "json", False))
+    pretty = bool(getattr(args, "pretty", False))
     for job in jobs:
         progress = progress_for(args, job.input)
         try:
@@ -535,14 +574,14 @@ def run_each(args, command: str, jobs: Sequence[Job],
             if as_json:
                 emit_record({"command": command, "input": job.input, "output": job.output,
                              "ok": False, "error": message, "error_type": type(exc).__name__,
-                             "exit_code": code})
+                             "exit_code": code}, pretty)
             codes.append(code)
             continue
         finally:
             progress.close()
         if as_json:
             emit_record({"command": command, "input": job.input, "output": job.output,
-                         "ok": True, **result.record})
+                         "ok": True, **result.record}, pretty)
         say(args, result.line)
         if getattr(args, "verbose", False):
             for line in detail_lines(result.record):

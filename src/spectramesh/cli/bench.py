@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
+from ..baselines import CODEC_NAMES
 from ..errors import UsageError
 from .base import progress_enabled
 
@@ -15,9 +16,6 @@ def register(sub) -> None:
     bsub = s.add_subparsers(dest="bench_command", metavar="BENCH", parser_class=type(s))
     s.set_defaults(func=lambda args: _missing(s))
 
-    # defers the codec (numpy/scipy) from this module's import to the parser's build
-    from ..baselines import CODECS
-
     r = bsub.add_parser("rd", help="rate-distortion sweep of every codec on the inputs")
     r.add_argument("inputs", nargs="+", metavar="INPUT", help="animations to code")
     r.add_argument("-o", "--output", required=True, metavar="DIR",
@@ -26,7 +24,7 @@ def register(sub) -> None:
     r.add_argument("--keep", action="store_true",
                    help="keep the decoded outputs as .npz in DIR")
     r.add_argument("--codecs", nargs="+", metavar="NAME",
-                   help=f"codecs to run (default all: {' '.join(CODECS)}); commas work too")
+                   help=f"codecs to run (default all: {' '.join(CODEC_NAMES)}); commas work too")
     r.add_argument("--timeout", type=float, default=3600.0, metavar="S",
                    help="limit per point in seconds (default 3600)")
     r.add_argument("--budget", type=float, metavar="S",

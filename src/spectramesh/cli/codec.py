@@ -12,13 +12,10 @@ import argparse
 import time
 from pathlib import Path
 
-import numpy as np
-
 from .. import io
-from ..animation import Animation
+from ..codec.defaults import DEFAULT_TARGET_KG
 from ..errors import UsageError
 from ..io import FILE_SUFFIXES, animation_stem
-from ..io.pointcache import PC2_DEFAULT_FPS, CacheWriter
 from ..runtime.files import atomic_path, write_bytes
 from .base import (
     PIPE_FORMATS,
@@ -53,7 +50,7 @@ __all__ = ["DECODE_FORMATS", "plan_text", "register"]
 def _add_output_options(s, output_help: str) -> None:
     s.add_argument("-o", "--output", metavar="PATH", help=output_help)
     s.add_argument("-f", "--force", action="store_true", help="overwrite existing outputs")
-    add_json_option(s, "one JSON object per input, one per line")
+    add_json_option(s)
     add_distributed_options(s)
 
 
@@ -77,7 +74,7 @@ def register(sub) -> None:
                    "(default: with --json)")
     t = s.add_argument_group(
         "rate control (one target; without any option the encoder aims at KG "
-        f"{_default_kg()} %)")
+        f"{DEFAULT_TARGET_KG} %)")
     t.add_argument("--target-kg", type=float, metavar="X",
                    help="the largest Karni-Gotsman error, in %%: the smallest stream that "
                    "reaches it")
@@ -180,13 +177,6 @@ def _encode_name(path: str) -> str:
     if any(c in path for c in "*?["):
         raise UsageError(f"{path}: a glob has no default output name; give -o FILE")
     return animation_stem(path) + ".smsh"
-
-
-def _default_kg() -> float:
-    # defers the codec (numpy/scipy) from this module's import to the parser's build
-    from ..codec.params import DEFAULT_TARGET_KG
-
-    return DEFAULT_TARGET_KG
 
 
 def _encode_params(args) -> dict:
@@ -298,7 +288,10 @@ def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force
                      lim_kw: dict):
     """Decode ``data`` straight into a PC2/MDD file (atomically); return a summary of the
     animation written and the bytes written."""
+    import numpy as np  # defers numpy: start-up
+
     from ..codec import decode_frames, frame_selection  # defers the codec: start-up
+    from ..io.pointcache import PC2_DEFAULT_FPS, CacheWriter  # defers numpy: start-up
 
     n = int(info["frames"])
     sel = frame_selection(frames, n)
@@ -357,6 +350,7 @@ def _cmd_decode(args) -> int:
 def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | None,
                 original) -> Result:
     from .. import codec  # defers the codec (numpy/scipy): start-up
+    from ..animation import Animation  # defers numpy: start-up
     from ..codec.limits import DecodeLimits  # defers the codec: start-up
     from ..metrics.quality import clip_quality  # defers scipy: start-up
 

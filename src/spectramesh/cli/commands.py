@@ -12,15 +12,13 @@ unwound like Ctrl-C (exit 143). ``--debug`` shows the traceback. What the comman
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import signal
 import sys
 import threading
 import time
 import traceback
 from pathlib import Path
-
-import numpy as np
 
 from .. import io
 from .._version import __version__
@@ -31,8 +29,8 @@ from . import codec as cli_codec
 from .base import (
     Parser,
     add_json_option,
+    emit_record,
     error_line,
-    json_default,
     progress_for,
     read_input_bytes,
     say,
@@ -44,9 +42,11 @@ from .base import read_options as _read_options
 _Parser = Parser
 
 
-def _emit(obj, as_json: bool, lines: list[str]) -> None:
-    if as_json:
-        print(json.dumps(obj, indent=2, sort_keys=False, default=json_default))
+def _emit(obj, args, lines: list[str]) -> None:
+    """``--json``: the one input's object on one line (JSON Lines, as every command);
+    otherwise the lines for people."""
+    if args.json:
+        emit_record(obj, args.pretty)
     else:
         print("\n".join(lines))
 
@@ -72,7 +72,7 @@ def animation_summary(anim) -> dict:
                        else (anim.n_frames - 1) / anim.fps if anim.fps else None),
         "bbox_min": lo.tolist(),
         "bbox_max": hi.tolist(),
-        "bbox_diagonal": float(np.linalg.norm(hi - lo)),
+        "bbox_diagonal": float(((hi - lo) ** 2).sum() ** 0.5),
         "raw_bytes_float32": int(X.size * 4 + anim.faces.size * 4),
         "mesh": mesh_report(X[0], anim.faces),
     }
@@ -88,7 +88,7 @@ def _cmd_info(args) -> int:
 
         info = stream_info(read_input_bytes(str(path)))
         info = {"path": str(path), "format": "smsh", **info}
-        _emit(info, args.json, _info_lines(info))
+        _emit(info, args, _info_lines(info))
         return 0
     try:
         fmt = io.format_of(path)
@@ -98,12 +98,12 @@ def _cmd_info(args) -> int:
         # Not an animation: say what it is rather than fail, so `info` works on any file.
         info = {"path": str(path), "format": None, "bytes": path.stat().st_size,
                 "note": "not an animation format spectramesh reads"}
-        _emit(info, args.json, [f"{path}: {info['bytes']} bytes, not an animation"])
+        _emit(info, args, [f"{path}: {info['bytes']} bytes, not an animation"])
         return 0
     with progress_for(args, str(path)).step("read"):
         anim = io.read(path, **_read_options(args))
     info = {"path": str(path), "format": fmt, **animation_summary(anim)}
-    _emit(info, args.json, _info_lines(info))
+    _emit(info, args, _info_lines(info))
     return 0
 
 
@@ -166,7 +166,7 @@ def _cmd_eval(args) -> int:
     lines = [f"KG {res['kg']:.4f} %  LR {res['lr']:.6g}  LR_rel {res['lr_rel']:.4f} %  "
              f"STED {res['sted']:.6g}  RMS {res['rms_bbox']:.4f} %  max {res['max_bbox']:.4f} %"
              + (f"  bpvf {res['bpvf']:.4f}" if "bpvf" in res else "")]
-    _emit(res, args.json, lines)
+    _emit(res, args, lines)
     return 0
 
 
@@ -241,8 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
     """
     p = Parser(prog="spectramesh", description="Animated triangle mesh codec and tools.",
                epilog="Exit codes: 0 success, 1 internal error, 2 usage error, 3 bad input, "
-               "4 corrupt stream; with several inputs, the highest code among the failed "
-               "ones.")
+               "4 corrupt stream, 5 environment (disk, permissions, a broken "
+               "installation), 6 decoder limit, 141 stdout closed before the output was "
+               "written (as a process that SIGPIPE ends); with several inputs, the highest "
+               "code among the failed ones.")
     p.add_argument("-V", "--version", action="version", version=f"spectramesh {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
 
@@ -286,6 +288,22 @@ def _add_codec_commands(sub) -> None:
     _add_report_command(sub)
 
 
+#: The exit code when stdout's reader closed early: what a shell reports for a process
+#: that SIGPIPE ended (``cat big | head`` gives 141 too).
+BROKEN_PIPE_EXIT = 128 + 13
+
+
+def _detach_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush of the buffered
+    output does not fail again on the closed pipe (and print a traceback) at exit."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # stdout replaced (tests) or closed
+        pass
+
+
 class _Terminated(KeyboardInterrupt):
     """SIGTERM (a job scheduler, ``kill``): unwound like Ctrl-C, so partial output goes."""
 
@@ -316,7 +334,10 @@ def main(argv: list[str] | None = None) -> int:
         print("spectramesh: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
-        return 0
+        # The reader of stdout went away (``| head``): the output is cut short, which is an
+        # error, reported as other tools report it (killed by SIGPIPE: 128 + 13), quietly.
+        _detach_stdout()
+        return BROKEN_PIPE_EXIT
     except Exception as exc:  # a SpectrameshError, or a bug: one line unless --debug
         if debug:
             traceback.print_exc()

@@ -137,7 +137,7 @@ def run_distributed(args, command: str, jobs: list[Job], *, params: dict | None 
         if as_json:
             emit_record({"command": command, "input": job.input, "output": job.output,
                          "ok": False, "error": error, "error_type": error_type,
-                         "exit_code": code})
+                         "exit_code": code}, args.pretty)
         codes.append(code)
 
     for job in jobs:  # outputs that could not be named: known before any work
@@ -160,7 +160,7 @@ def run_distributed(args, command: str, jobs: list[Job], *, params: dict | None 
             _result_of(command, job, r, params)
         if as_json:
             emit_record({"command": command, "input": job.input, "output": job.output,
-                         "ok": True, **res.record})
+                         "ok": True, **res.record}, args.pretty)
         say(args, res.line)
         if getattr(args, "verbose", False):
             for line in detail_lines(res.record):

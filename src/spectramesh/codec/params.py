@@ -83,9 +83,6 @@ _DECODER_DEFINED = int(DecoderFlags.DEFORMATION_TRANSFER | DecoderFlags.REIMPOSE
                        | DecoderFlags.FRAME_CHOICE)
 
 
-#: What an encode without any option aims at: a Karni-Gotsman error of this many percent
-#: (about the paper's operating points; visually indistinguishable in playback).
-DEFAULT_TARGET_KG = 0.5
 #: Default key-frame bits of the PREDICTIVE tool (format 1.0 behaviour).
 DEFAULT_KEYFRAME_BITS = 11
 #: Default coefficient step of the PREDICTIVE tool.

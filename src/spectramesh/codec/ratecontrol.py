@@ -51,8 +51,8 @@ from .coders import (
     vertex_info,
 )
 from .components import band_steps
+from .defaults import DEFAULT_TARGET_KG
 from .params import (
-    DEFAULT_TARGET_KG,
     TOOL_NAMES,
     ClusterInfo,
     ClusterTool,

@@ -24,10 +24,14 @@ import importlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ..animation import Animation
 from ..errors import InputError, UnreadableFileError, UnsupportedFormatError, fault_from_oserror
 from ..runtime.files import atomic_path
+
+if TYPE_CHECKING:
+    from ..animation import Animation
+
 
 # format name -> (module, reader, writer, output is a folder, writer takes any path: it
 # opens it and writes bytes, choosing the encoding by ``file_name=`` rather than the path, so
@@ -248,6 +252,17 @@ def write(path: str | os.PathLike, animation: Animation, *, force: bool = False,
         options.setdefault("file_name", Path(path).name)
     with atomic_path(path, force=force, directory=directory, unnamed=unnamed) as tmp:
         _handler(fmt, 1)(tmp, animation, **options)
+
+
+
+def __getattr__(name: str):
+    """``spectramesh.io.Animation`` (as before) without loading numpy with the package: the
+    command line reads this package's format table before it reads any file."""
+    if name == "Animation":
+        from ..animation import Animation  # defers numpy until an animation is made
+
+        return Animation
+    raise AttributeError(f"module 'spectramesh.io' has no attribute {name!r}")
 
 
 __all__ = ["FILE_SUFFIXES", "Animation", "FileSuffix", "animation_stem", "format_of",

@@ -37,9 +37,9 @@ from ...metrics import lr_error
 from ...runtime.parallel import Background, run_in_background
 from ..components import code_keyframes
 from ..decoder import decode
+from ..defaults import DEFAULT_TARGET_KG
 from ..limits import DecodeLimits
 from ..params import (
-    DEFAULT_TARGET_KG,
     MAX_CLUSTERS,
     EncodeParams,
     StreamParams,
