@@ -1,6 +1,7 @@
 """The rate-distortion benchmark: BD-rate on curves with a known answer, the sweep runner on
 a tiny input (all six codecs, the csv, the plots, kept outputs checked by an independent
-KG), the report section, the CLI registration and the paper's reference points."""
+KG), the report section, the CLI registration, the paper's reference points, and the
+charts' names, legend order and log-axis labels."""
 
 from __future__ import annotations
 
@@ -13,10 +14,11 @@ import numpy as np
 import pytest
 
 from spectramesh import io
-from spectramesh.baselines import CODECS
+from spectramesh.baselines import CODECS, codec_label
 from spectramesh.baselines.paper import paper_points, sequence_key
 from spectramesh.bench.bdrate import bd_rate, pareto_front
-from spectramesh.bench.rd import COLUMNS, point_name, read_rows, run_rd
+from spectramesh.bench.plots import codec_order, log_ticks, rd_figure
+from spectramesh.bench.rd import COLUMNS, point_name, read_rows, replot, run_rd, write_rows
 from spectramesh.errors import InputError
 from spectramesh.samples import synthetic
 
@@ -131,7 +133,10 @@ def test_quick_run_writes_every_codec_and_the_plots(quick_run):
     from spectramesh.bench.report import markdown_section
 
     page = markdown_section(quick_run)
-    assert "BD-rate of spectramesh auto against each baseline" in page
+    assert "BD-rate of *spectramesh* against each baseline" in page
+    assert (page.index("BD-rate of *spectramesh* ")
+            < page.index("BD-rate of *spectramesh, paper settings* "))
+    assert "spectramesh auto" not in page
     table = page[page.index("Rate control: requested against reached"):]
     assert table.count("| tiny |") == 2  # one row per target of the quick sweep
 
@@ -236,3 +241,118 @@ def test_update_re_measures_one_codec_and_keeps_the_others(tiny, quick_run, tmp_
     assert {r["codec"] for r in after} == {r["codec"] for r in before}
     meta = json.loads((out / "meta.json").read_text())
     assert meta["updated"] == ["draco"] and meta["points"] == len(after)
+
+
+# --------------------------------------------------------------------------- the charts
+
+
+def test_labels_name_the_default_spectramesh_and_the_paper_settings():
+    assert codec_label("spectramesh_auto") == "spectramesh"
+    assert codec_label("spectramesh") == "spectramesh, paper settings"
+    assert codec_label("not_a_codec") == "not_a_codec"
+    assert {"spectramesh", "spectramesh_auto"} <= set(CODECS)  # the keys stay
+    assert len({cls.label for cls in CODECS.values()}) == len(CODECS)
+
+
+def test_codec_order_puts_the_default_first():
+    got = codec_order(["spectramesh", "draco", "mystery", "spectramesh_auto", "draco"])
+    assert got == ["spectramesh_auto", "spectramesh", "draco", "mystery"]
+    assert codec_order(CODECS)[:2] == ["spectramesh_auto", "spectramesh"]
+
+
+def _labels(axis, which: str = "major") -> dict[float, str]:
+    """The text of each tick of ``axis`` inside its view, as its formatter gives it."""
+    lo, hi = sorted(axis.get_view_interval())
+    if which == "major":
+        locs, fmt = axis.get_majorticklocs(), axis.get_major_formatter()
+    else:
+        locs, fmt = axis.get_minorticklocs(), axis.get_minor_formatter()
+    locs = [float(v) for v in locs if lo <= v <= hi]
+    fmt.set_locs(locs)
+    return dict(zip(locs, (fmt(v, i) for i, v in enumerate(locs)), strict=True))
+
+
+def _mantissa(v: float) -> float:
+    return round(v / 10.0 ** math.floor(math.log10(v) + 1e-9), 6)
+
+
+def _log_axes(lo: float, hi: float):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.0, 4.8))
+    ax.plot([lo, hi], [lo, hi])
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    return plt, fig, ax
+
+
+def test_log_ticks_label_decades_twos_and_fives_only():
+    """The axis of issue 20 (0.08 ... 30): 0.08 and 0.09 beside 0.1 were labelled."""
+    plt, fig, ax = _log_axes(0.08, 30.0)
+    try:
+        assert log_ticks(ax.xaxis) == (1.0, 2.0, 5.0)
+        major = _labels(ax.xaxis)
+        assert all(_mantissa(v) in (1.0, 2.0, 5.0) for v in major)
+        assert {_mantissa(v) for v in major} == {1.0, 2.0, 5.0}
+        assert major[0.1] == "0.1" and major[0.2] == "0.2" and major[20.0] == "20"
+        assert all(major.values())  # every major tick labelled
+        minor = _labels(ax.xaxis, "minor")
+        assert minor and set(minor.values()) == {""}  # 0.08, 0.09, 0.3, ... unlabelled
+        assert {_mantissa(v) for v in minor} == {3.0, 4.0, 6.0, 7.0, 8.0, 9.0}
+    finally:
+        plt.close(fig)
+
+
+def test_log_ticks_label_decades_alone_where_twos_and_fives_do_not_fit():
+    plt, fig, ax = _log_axes(1e-7, 3.0)  # seven decades on 4.8 inches
+    try:
+        assert log_ticks(ax.yaxis) == (1.0,)
+        major = _labels(ax.yaxis)
+        assert sorted(major) == pytest.approx([10.0**k for k in range(-7, 1)])
+        assert major[1e-3] == r"$\mathdefault{10^{-3}}$"  # beyond the plain range: 10^k
+        assert set(_labels(ax.yaxis, "minor").values()) == {""}
+    finally:
+        plt.close(fig)
+
+
+def _chart_rows(sequence: str) -> list[dict]:
+    rows = []
+    for codec, k in (("spectramesh", 1.0), ("draco", 8.0), ("spectramesh_auto", 0.8)):
+        for i, kg in enumerate((2.0, 0.5, 0.1)):
+            rows.append({"sequence": sequence, "codec": codec, "params": "{}", "error": "",
+                         "bpvf": k * (i + 1), "kg": kg, "lr": kg / 100, "sted": kg / 10,
+                         "bytes": 1000, "connectivity_bytes": 100, "frames": 10,
+                         "vertices": 80})
+    return rows
+
+
+def test_rd_figure_legend_lists_the_default_spectramesh_first():
+    import matplotlib.pyplot as plt
+
+    fig = rd_figure(_chart_rows("horse_gallop"), "horse_gallop", "kg")
+    try:
+        (ax,) = fig.axes
+        names = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert names[:3] == ["spectramesh", "spectramesh, paper settings",
+                             "spectramesh, paper settings,\nconnectivity not counted"]
+        assert names[3] == "Draco per frame" and names[-1] == "Chen et al. (paper)"
+        for axis in (ax.xaxis, ax.yaxis):
+            assert all(_mantissa(v) in (1.0, 2.0, 5.0) for v in _labels(axis))
+            assert set(_labels(axis, "minor").values()) <= {""}
+    finally:
+        plt.close(fig)
+
+
+def test_replot_redraws_the_charts_from_the_csv(tmp_path):
+    write_rows(tmp_path / "rd.csv", _chart_rows("tiny"))
+    before = (tmp_path / "rd.csv").read_bytes()
+    files = replot(tmp_path)
+    assert sorted(p.name for p in files) == sorted(
+        f"tiny_{m}.{e}" for m in ("kg", "lr", "sted") for e in ("png", "svg"))
+    assert all(p.stat().st_size > 1000 for p in files)
+    assert (tmp_path / "rd.csv").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["rd.csv", *(p.name for p in files)])

@@ -1,16 +1,18 @@
 """The codecs spectramesh is compared against, behind one interface (:class:`Codec`).
 
-=============  ==========================================================================
-name           codec
-=============  ==========================================================================
-draco          Draco per frame (dracopy, mesh mode), the vertex order restored by a map
-meshopt        meshoptimizer's vertex codec on quantised per-frame deltas, deflated
-shape_pca      shape-space PCA (Alexa & Müller 2000), rigid motion removed first
-coddyac        trajectory-space PCA with parallelogram-predicted coefficients (CoDDyaC)
-dynapack       uniform quantisation + ELP space-time prediction (Dynapack)
-spectramesh    this project's codec, fixed parameters swept (clusters, bases, step)
-spectramesh_auto  this project's codec with rate control, KG targets swept
-=============  ==========================================================================
+================  ========================================================================
+name              codec
+================  ========================================================================
+draco             Draco per frame (dracopy, mesh mode), the vertex order restored by a map
+meshopt           meshoptimizer's vertex codec on quantised per-frame deltas, deflated
+shape_pca         shape-space PCA (Alexa & Müller 2000), rigid motion removed first
+coddyac           trajectory-space PCA with parallelogram-predicted coefficients (CoDDyaC)
+dynapack          uniform quantisation + ELP space-time prediction (Dynapack)
+spectramesh       this project's codec, fixed parameters swept (clusters, bases, step):
+                  shown as "spectramesh, paper settings"
+spectramesh_auto  this project's codec with rate control, KG targets swept (what a
+                  user gets by default): shown as "spectramesh"
+================  ========================================================================
 
 Each ``encode(animation, **params) -> bytes`` writes a complete stream (faces in order and
 the vertex order included), ``decode(bytes) -> Animation`` reads it, and

@@ -28,7 +28,7 @@ class Spectramesh(Codec):
     """Chen et al.'s scheme as spectramesh implements it (``spectramesh.encode``)."""
 
     name = "spectramesh"
-    label = "spectramesh"
+    label = "spectramesh, paper settings"
     reference = "Chen et al., local spectral analysis and deformation transfer"
     leaves_out = "This project's codec; see docs/format.md for what it does beyond the paper."
 
@@ -97,8 +97,9 @@ class Spectramesh(Codec):
         return [{"clusters": c, "bases": b, "coef_step": s} for c, b, s in pts]
 
 
-#: KG targets (%) of the "spectramesh auto" sweep: from the streaming end (a few %) to
-#: near-lossless, so that every baseline's curve has a common range with it.
+#: KG targets (%) of the ``spectramesh_auto`` sweep (shown as "spectramesh"): from the
+#: streaming end (a few %) to near-lossless, so that every baseline's curve has a common
+#: range with it.
 AUTO_TARGETS = (6.0, 3.0, 1.5, 0.8, 0.5, 0.3, 0.15, 0.07)
 AUTO_TARGETS_QUICK = (2.0, 0.5)
 
@@ -108,7 +109,7 @@ class SpectrameshAuto(Spectramesh):
     steps for each requested KG (``spectramesh.encode(animation, target_kg=X)``)."""
 
     name = "spectramesh_auto"
-    label = "spectramesh auto"
+    label = "spectramesh"
     reference = "Chen et al., with this project's trajectory tools and rate control"
     leaves_out = ("This project's codec with rate control: the tool (trajectory PCA of "
                   "the spectral coefficients with deformation transfer, or of the vertex "

@@ -5,6 +5,7 @@
 a row with an ``error``), writes ``rd.csv`` after every point (an interrupted sweep keeps
 what it measured), then the BD-rates (``bdrate.csv``), the plots (``<sequence>_kg``,
 ``_lr``, ``_sted`` as PNG and SVG) and ``meta.json`` (machine, versions, timing).
+:func:`replot` redraws the plots of a result folder from its ``rd.csv``, measuring nothing.
 
 ``rd.csv`` columns: ``sequence, codec, params`` (JSON), ``bytes`` (the complete stream),
 ``bpvf`` (its bits per vertex per frame, connectivity included), ``kg`` (%), ``lr``,
@@ -327,3 +328,19 @@ def run_rd(inputs, out_dir, quick: bool = False, keep: bool = False, codecs=None
             "plots": [p.name for p in plots], "machine": machine_info()}
     (out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
     return csv_path
+
+
+def replot(results) -> list[Path]:
+    """Redraw the charts of a :func:`run_rd` result folder from its ``rd.csv``; return the
+    files written. Nothing is measured; ``rd.csv``, ``bdrate.csv`` and ``meta.json`` are
+    left as they are (``python -c "from spectramesh.bench.rd import replot;
+    replot('docs/bench/rd')"`` after a change of the charts).
+
+    Parameters
+    ----------
+    results : path
+        The folder, or its ``rd.csv``; the charts go to that folder.
+    """
+    res = Path(results)
+    csv_path = res if res.suffix == ".csv" else res / "rd.csv"
+    return plot_all(read_rows(csv_path), csv_path.parent)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..baselines import CODECS, codec_label
 from ..baselines.paper import NOTE, paper_points
+from .plots import DEFAULT_CODEC, codec_order
 from .rd import METRICS, read_rows
 
 _METRIC_TITLE = {"kg": "KG", "lr": "LR", "sted": "STED"}
@@ -91,15 +92,23 @@ def markdown_section(results, link_base=None) -> str:
         "plus the largest worker process's peak, which counts pages it shares with its "
         "parent, so it is an overestimate).",
         "",
+        f"*{codec_label(DEFAULT_CODEC)}* is the codec as a user gets it (`{DEFAULT_CODEC}`: "
+        "rate control, KG targets swept); "
+        f"*{codec_label('spectramesh')}* (`spectramesh`) its fixed clusters, bases and "
+        "coefficient step, the paper's (clusters, bases) on the sequences the paper reports. "
+        "The charts are drawn from `rd.csv` alone: `spectramesh.bench.rd.replot(folder)` "
+        "redraws them without measuring anything.",
+        "",
     ]
     seqs = list(dict.fromkeys(r["sequence"] for r in rows))
     notes: list[str] = []
-    for test in dict.fromkeys(r.get("test", "spectramesh") for r in bd):
+    for test in codec_order(r.get("test", "spectramesh") for r in bd):
         tbd = [r for r in bd if r.get("test", "spectramesh") == test]
-        out += [f"#### BD-rate of {codec_label(test)} against each baseline", "",
+        out += [f"#### BD-rate of *{codec_label(test)}* against each baseline", "",
                 "Bjøntegaard delta rate (piecewise-cubic interpolation of log-rate over "
                 "log-distortion, on the common range of each pair's Pareto fronts). "
-                f"Negative: {codec_label(test)} needs that much less rate for the same error.",
+                f"Negative: *{codec_label(test)}* needs that much less rate for the same "
+                "error.",
                 ""]
         out.append("| sequence | against | " + " | ".join(
             f"BD-rate on {_METRIC_TITLE[k]}" for k in METRICS) + " |")
@@ -128,6 +137,8 @@ def markdown_section(results, link_base=None) -> str:
     out += requested_reached(rows)
     for seq in seqs:
         mine = [r for r in rows if r["sequence"] == seq]
+        rank = {c: i for i, c in enumerate(codec_order(r["codec"] for r in mine))}
+        mine.sort(key=lambda r: rank[r["codec"]])
         fr = next((r for r in mine if r.get("frames")), {})
         out.append(f"#### {seq}" + (f" ({fr['frames']} frames, {fr['vertices']} vertices)"
                                     if fr else ""))
@@ -171,12 +182,13 @@ def markdown_section(results, link_base=None) -> str:
 
 def requested_reached(rows: list[dict]) -> list[str]:
     """The table of rate control: each target asked for against what the stream reached."""
-    auto = [r for r in rows if r["codec"] == "spectramesh_auto" and not r.get("error")]
+    auto = [r for r in rows if r["codec"] == DEFAULT_CODEC and not r.get("error")]
     if not auto:
         return []
     out = ["#### Rate control: requested against reached", "",
-           "Each `spectramesh auto` point asks for a KG target; reached is measured on the "
-           "decoded stream. In the window: within [0.85 X, X].", "",
+           f"Each *{codec_label(DEFAULT_CODEC)}* point (`{DEFAULT_CODEC}`) asks for a KG "
+           "target; reached is measured on the decoded stream. In the window: within "
+           "[0.85 X, X].", "",
            "| sequence | requested KG % | reached KG % | reached / requested | in window | "
            "bpvf | encode s |", "|---|---|---|---|---|---|---|"]
     for r in auto:

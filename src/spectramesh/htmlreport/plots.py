@@ -16,7 +16,7 @@ import numpy as np
 
 from ..baselines import codec_label
 from ..bench.bdrate import pareto_front
-from ..bench.plots import codec_style
+from ..bench.plots import codec_order, codec_style, log_ticks
 from .data import BIT_PARTS, ReportData
 
 _LEFT, _RIGHT = 0.075, 0.985  # figure fractions of every frame axis: the charts align
@@ -187,14 +187,12 @@ def rd_chart(rows: list[dict], sequence: str, point: dict) -> Chart:
         ``bpvf``, ``kg``, ``lr``, ``sted`` of this stream.
     """
     plt = _pyplot()
-    from matplotlib.ticker import FormatStrFormatter  # defers matplotlib
-
     charts = [("kg", "KG (%)"), ("lr", "LR (ARAP energy)"), ("sted", "STED")]
     fig, axes = plt.subplots(1, 3, figsize=(_WIDTH, 3.3))
     fig.subplots_adjust(left=0.07, right=0.99, top=0.8, bottom=0.16, wspace=0.32)
     handles = {}
     for ax, (metric, label) in zip(axes, charts, strict=True):
-        for codec in dict.fromkeys(r["codec"] for r in rows):
+        for codec in codec_order(r["codec"] for r in rows):
             pts = [r for r in rows if r["codec"] == codec]
             rate = np.array([r["bpvf"] for r in pts], dtype=float)
             dist = np.array([r[metric] for r in pts], dtype=float)
@@ -210,12 +208,14 @@ def rd_chart(rows: list[dict], sequence: str, point: dict) -> Chart:
             handles.setdefault("this stream", h)
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
         ax.tick_params(labelsize=7)
         ax.set_xlabel("bpvf (whole stream)", fontsize=8)
         ax.set_ylabel(label, fontsize=8)
         ax.grid(True, which="both", lw=0.3, alpha=0.6)
-    fig.legend(list(handles.values()), list(handles), fontsize=7, ncol=min(len(handles), 7),
+        log_ticks(ax.xaxis)
+        log_ticks(ax.yaxis)
+    # four columns: eight entries in two rows that fit the figure's width
+    fig.legend(list(handles.values()), list(handles), fontsize=7, ncol=min(len(handles), 4),
                loc="upper center", frameon=False)
     svg = _svg_text(fig, "rd")
     plt.close(fig)
