@@ -325,6 +325,11 @@ def main() -> None:
             return
         result = {"import": do_import, "export": do_export, "exports": do_exports,
                   "topology": do_topology, "error": do_error}[action](args)
+        # What Blender's Python had of the launcher's environment, and whether it imported
+        # the packages the command needs (test_blenders_pythonpath_does_not_reach_...).
+        result["python"] = {**{k: os.environ[k] for k in ("PYTHONPATH", "PYTHONHOME")
+                               if k in os.environ},
+                            "modules": sorted({"scipy", "constriction"} & set(sys.modules))}
     except Exception:
         traceback.print_exc()
         leave(1)

@@ -1,8 +1,9 @@
 """The add-on in a real Blender (Debian's 3.4 here), run headless: the zip that
 `spectramesh blender-addon` writes is installed, a stream is imported and compared with
 `spectramesh decode`, an armature-deformed cylinder made in Blender is exported and
-decoded, and failures arrive as reports, not tracebacks. The modal path of the File menu
-runs in a window under Xvfb.
+decoded, and failures arrive as reports, not tracebacks; a PYTHONPATH Blender was started
+with does not reach the command. The modal path of the File menu runs in a window under
+Xvfb.
 
 Skipped with a message where Blender (or xvfb-run) is absent; in CI (``CI`` set) a
 missing Blender fails instead: `.ci/run` installs it.
@@ -13,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -56,6 +58,23 @@ def blender() -> str:
 
 
 @pytest.fixture(scope="session")
+def command(blender, tmp_path_factory) -> str:
+    """The command the add-on runs: the one beside this Python. The add-on runs it without
+    Blender's PYTHONPATH, so when these tests run with one (a checkout's ``src`` ahead of
+    the installed spectramesh) a wrapper puts it back, as docs/blender.md shows, and
+    Blender runs the code under test. The wrapper keeps a PYTHONPATH it is given after
+    that one: what the add-on lets through still reaches the command."""
+    path = os.environ.get("PYTHONPATH")
+    if not path:
+        return COMMAND
+    wrapper = tmp_path_factory.mktemp("command") / "spectramesh"
+    wrapper.write_text(f"#!/bin/sh\nPYTHONPATH={shlex.quote(path)}${{PYTHONPATH:+:$PYTHONPATH}}"
+                       f' exec {shlex.quote(COMMAND)} "$@"\n')
+    wrapper.chmod(0o755)
+    return str(wrapper)
+
+
+@pytest.fixture(scope="session")
 def xvfb_run(blender) -> str:
     exe = shutil.which("xvfb-run")
     if exe is None:
@@ -91,14 +110,16 @@ def cli(*args) -> subprocess.CompletedProcess:
     return proc
 
 
-def run_blender(blender, action: str, tmp_path: Path, zip_path: Path, *, window=None,
-                flags=(), **args) -> tuple[dict, str]:
-    """Run the driver in Blender (headless, or in a window under ``window`` = xvfb-run);
+def run_blender(blender, action: str, tmp_path: Path, zip_path: Path, *, command: str,
+                window=None, flags=(), env=None, **args) -> tuple[dict, str]:
+    """Run the driver in Blender (headless, or in a window under ``window`` = xvfb-run),
+    with ``command`` set in the add-on's preferences and ``env`` added to the environment;
     return its result and Blender's console output."""
     out = tmp_path / f"{action}.json"
     user = tmp_path / "blender-user"  # the add-on is installed here, not in ~/.config
-    env = {**os.environ, "BLENDER_USER_SCRIPTS": str(user), "BLENDER_USER_CONFIG": str(user)}
-    spec = json.dumps({"zip": str(zip_path), "command": args.pop("command", COMMAND),
+    env = {**os.environ, **(env or {}), "BLENDER_USER_SCRIPTS": str(user),
+           "BLENDER_USER_CONFIG": str(user)}
+    spec = json.dumps({"zip": str(zip_path), "command": command,
                        "out": str(out), **{k: str(v) if isinstance(v, Path) else v
                                            for k, v in args.items()}})
     if window is None:
@@ -146,10 +167,11 @@ def check_import(r: dict, decoded, convert, start: int = 1) -> None:
 # --------------------------------------------------------------------------- import
 
 
-def test_import_matches_decode(blender, addon_zip, encoded, tmp_path):
+def test_import_matches_decode(blender, command, addon_zip, encoded, tmp_path):
     stream = tmp_path / "bend.smsh"
     shutil.copy(encoded[0], stream)
-    r, console = run_blender(blender, "import", tmp_path, addon_zip, stream=stream)
+    r, console = run_blender(blender, "import", tmp_path, addon_zip, command=command,
+                             stream=stream)
     check_import(r, encoded[1], y_up_to_z_up)
     (mod,) = r["modifiers"]
     cache = tmp_path / "bend.smsh.pc2"
@@ -164,13 +186,15 @@ def test_import_matches_decode(blender, addon_zip, encoded, tmp_path):
     assert "Traceback" not in console
 
 
-def test_import_options(blender, addon_zip, encoded, tmp_path):
+def test_import_options(blender, command, addon_zip, encoded, tmp_path):
     stream = tmp_path / "bend.smsh"
     shutil.copy(encoded[0], stream)
     (tmp_path / "bend.smsh.pc2").write_bytes(b"someone else's file")
     caches = tmp_path / "caches"
-    r, _ = run_blender(blender, "import", tmp_path, addon_zip, stream=stream, options={
-        "axis_forward": "Y", "axis_up": "Z", "frame_start": 10, "cache_dir": str(caches)})
+    r, _ = run_blender(blender, "import", tmp_path, addon_zip, command=command, stream=stream,
+                       options={
+                           "axis_forward": "Y", "axis_up": "Z", "frame_start": 10,
+                           "cache_dir": str(caches)})
     check_import(r, encoded[1], lambda X: X, start=10)  # Y forward, Z up: no conversion
     assert Path(r["modifiers"][0]["filepath"]) == caches / "bend.smsh.pc2"
     assert (tmp_path / "bend.smsh.pc2").read_bytes() == b"someone else's file"
@@ -179,10 +203,10 @@ def test_import_options(blender, addon_zip, encoded, tmp_path):
 # --------------------------------------------------------------------------- export
 
 
-def test_export_armature_cylinder(blender, addon_zip, tmp_path):
+def test_export_armature_cylinder(blender, command, addon_zip, tmp_path):
     stream = tmp_path / "cyl.smsh"
-    r, console = run_blender(blender, "export", tmp_path, addon_zip, stream=stream,
-                             options={"bases": 24, "clusters": 2})
+    r, console = run_blender(blender, "export", tmp_path, addon_zip, command=command,
+                             stream=stream, options={"bases": 24, "clusters": 2})
     assert r["frame_after"] == 3  # the scene's frame is given back
     info = json.loads(cli("info", stream, "--json").stdout)
     assert info["name"] == "Cylinder" and info["fps"] == 24.0
@@ -209,7 +233,8 @@ def test_export_armature_cylinder(blender, addon_zip, tmp_path):
     assert "Traceback" not in console
 
 
-def test_export_quality_target_and_options_the_command_lists(blender, addon_zip, tmp_path):
+def test_export_quality_target_and_options_the_command_lists(blender, command, addon_zip,
+                                                            tmp_path):
     """The Quality Target menu offers the --target-* options that `encode --help` lists;
     a target reaches the encoder, which meets it; a setting whose option the command
     lacks is refused with a message. The command here is the real one behind a wrapper
@@ -219,7 +244,7 @@ def test_export_quality_target_and_options_the_command_lists(blender, addon_zip,
     fake = tmp_path / "spectramesh"
     fake.write_text(f"""#!{sys.executable}
 import json, subprocess, sys
-real, args = {COMMAND!r}, sys.argv[1:]
+real, args = {command!r}, sys.argv[1:]
 with open({str(log)!r}, "a") as fh:
     fh.write(json.dumps(args) + "\\n")
 if "--help" in args:
@@ -253,9 +278,10 @@ sys.exit(subprocess.call([real, *args]))
     assert "Traceback" not in console
 
 
-def test_topology_change_is_a_clear_message(blender, addon_zip, tmp_path):
+def test_topology_change_is_a_clear_message(blender, command, addon_zip, tmp_path):
     stream = tmp_path / "grow.smsh"
-    r, console = run_blender(blender, "topology", tmp_path, addon_zip, stream=stream)
+    r, console = run_blender(blender, "topology", tmp_path, addon_zip, command=command,
+                             stream=stream)
     msg = r["error"]
     assert msg is not None
     assert "'Growing' changes topology over time" in msg
@@ -268,13 +294,14 @@ def test_topology_change_is_a_clear_message(blender, addon_zip, tmp_path):
 # --------------------------------------------------------------------------- errors
 
 
-def test_command_errors_are_reports(blender, addon_zip, encoded, tmp_path):
+def test_command_errors_are_reports(blender, command, addon_zip, encoded, tmp_path):
     bad = tmp_path / "bad.smsh"
     bad.write_bytes(encoded[0].read_bytes()[:100])
     proc = subprocess.run([COMMAND, "decode", str(bad), "-o", str(tmp_path / "x.npz")],
                           capture_output=True, text=True)
     expected = proc.stderr.strip().removeprefix("spectramesh: error: ")
-    r, console = run_blender(blender, "error", tmp_path, addon_zip, stream=bad)
+    r, console = run_blender(blender, "error", tmp_path, addon_zip, command=command,
+                             stream=bad)
     assert r["error"].strip() == f"Error: spectramesh: {expected}"
     assert r["objects"] == []
     assert "Traceback" not in console
@@ -286,10 +313,53 @@ def test_command_errors_are_reports(blender, addon_zip, encoded, tmp_path):
     assert "Traceback" not in console
 
 
+# --------------------------------------------------------------------------- environment
+
+
+def test_blenders_pythonpath_does_not_reach_the_command(blender, command, addon_zip,
+                                                        encoded, tmp_path):
+    """Blender started with the PYTHONPATH and PYTHONHOME of a studio launcher, set for
+    Blender's own Python: the PYTHONPATH holds a scipy and a constriction that raise on
+    import, which Blender never imports and the command needs to decode and encode, and
+    PYTHONHOME is Blender's Python's home (not the command's, unless it is the same
+    Python). The add-on runs the command without them: a stream imports and an armature
+    exports as without them."""
+    site = tmp_path / "launcher-site"
+    for name in ("scipy", "constriction"):
+        (site / name).mkdir(parents=True)
+        (site / name / "__init__.py").write_text(
+            f"raise ImportError('the {name} on the PYTHONPATH of Blender')\n")
+    out = subprocess.run([blender, "-b", "--factory-startup", "--python-expr",
+                          "import sys; print('PREFIX=' + sys.prefix)"],
+                         capture_output=True, text=True, timeout=120).stdout
+    home = re.search(r"^PREFIX=(.*)$", out, re.M)[1]
+    env = {"PYTHONPATH": str(site), "PYTHONHOME": home}
+    stream = tmp_path / "bend.smsh"
+    shutil.copy(encoded[0], stream)
+    r, console = run_blender(blender, "import", tmp_path, addon_zip, command=command,
+                             env=env, stream=stream)
+    assert r["python"] == {**env, "modules": []}  # Blender had them, did not use them
+    check_import(r, encoded[1], y_up_to_z_up)
+    assert "Traceback" not in console
+
+    cyl = tmp_path / "cyl.smsh"
+    r, console = run_blender(blender, "export", tmp_path, addon_zip, command=command,
+                             env=env, stream=cyl, options={"bases": 24, "clusters": 2})
+    assert r["python"] == {**env, "modules": []}
+    cli("decode", cyl, "-o", tmp_path / "cyl.npz")
+    decoded = io.read(tmp_path / "cyl.npz")
+    W = np.array(r["world"]).reshape(10, -1, 3)
+    truth = np.stack([W[..., 0], W[..., 2], -W[..., 1]], axis=-1)
+    assert decoded.vertices.shape == truth.shape == (10, 108, 3)
+    np.testing.assert_array_equal(decoded.faces, np.array(r["faces"]))
+    assert metrics.kg_error(truth, decoded.vertices) < 10
+    assert "Traceback" not in console
+
+
 # --------------------------------------------------------------------------- a window
 
 
-def test_modal_jobs_in_a_window(blender, xvfb_run, addon_zip, encoded, tmp_path):
+def test_modal_jobs_in_a_window(blender, command, xvfb_run, addon_zip, encoded, tmp_path):
     """From the File menu the operators run modal (status-bar progress, Blender stays
     responsive) with the results of the headless runs, and Esc cancels an export: the
     command is stopped, no file is written, the frame is given back."""
@@ -297,7 +367,7 @@ def test_modal_jobs_in_a_window(blender, xvfb_run, addon_zip, encoded, tmp_path)
     shutil.copy(encoded[0], stream)
     out, cancelled = tmp_path / "cyl.smsh", tmp_path / "cancelled.smsh"
     r, console = run_blender(
-        blender, "gui", tmp_path, addon_zip, window=xvfb_run,
+        blender, "gui", tmp_path, addon_zip, command=command, window=xvfb_run,
         flags=["--enable-event-simulate"], tasks=["import", "redo", "export", "cancel"],
         **{"import": {"stream": str(stream)}, "redo": {"stream": str(stream), "frame_start": 5},
            "export": {"stream": str(out), "options": {"bases": 24}},

@@ -6,6 +6,8 @@ real Blender is tested in test_blender.py."""
 from __future__ import annotations
 
 import ast
+import json
+import os
 import shutil
 import signal
 import subprocess
@@ -229,6 +231,59 @@ def test_run_failure_is_the_commands_message(tmp_path, command):
     assert str(exc.value) == proc.stderr.strip().removeprefix("spectramesh: error: ")
     with pytest.raises(CommandError, match="cannot run"):
         runner.Run(str(tmp_path / "missing"), ["--version"])
+
+
+def test_command_environment_leaves_out_blenders_python(tmp_path, monkeypatch):
+    """Blender passes on the PYTHONPATH and PYTHONHOME of whatever started it (studio
+    launchers set them for Blender's Python): the command runs without them, and without
+    the other variables that redirect its interpreter, in both ways of running it. The
+    rest of the environment, the user's own site (PYTHONUSERBASE) included, stays."""
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path / "blender-site"))
+    monkeypatch.setenv("PYTHONHOME", str(tmp_path / "blender-home"))  # no Python there
+    monkeypatch.setenv("PYTHONPLATLIBDIR", "blender-lib")
+    monkeypatch.setenv("PYTHONEXECUTABLE", str(tmp_path / "blender-python"))
+    monkeypatch.setenv("PYTHONUSERBASE", str(tmp_path / "user"))
+    monkeypatch.setenv("SPECTRAMESH_PROBE", "kept")
+    env = runner.command_environment()
+    assert not set(runner.FOREIGN_PYTHON) & set(env)
+    assert set(runner.FOREIGN_PYTHON) == {"PYTHONPATH", "PYTHONHOME", "PYTHONPLATLIBDIR",
+                                          "PYTHONEXECUTABLE"}
+    assert env == {k: v for k, v in os.environ.items() if k not in runner.FOREIGN_PYTHON}
+    assert env["PYTHONUSERBASE"] == str(tmp_path / "user") and "PATH" in env
+    assert runner.command_environment({"PYTHONPATH": "x", "HOME": "h"}) == {"HOME": "h"}
+    # The children see that environment (with the bogus PYTHONHOME they would not start).
+    names = ("PYTHONPATH", "PYTHONHOME", "PYTHONPLATLIBDIR", "PYTHONEXECUTABLE",
+             "PYTHONUSERBASE", "SPECTRAMESH_PROBE")
+    probe = f"import json, os; print(json.dumps({{k: os.environ.get(k) for k in {names}}}))"
+    want = {**dict.fromkeys(names), "PYTHONUSERBASE": str(tmp_path / "user"),
+            "SPECTRAMESH_PROBE": "kept"}
+    assert json.loads(runner.run_text(sys.executable, ["-c", probe])) == want
+    run = runner.Run(sys.executable, ["-c", probe])
+    run.finish()
+    assert json.loads(run.stdout) == want
+    assert os.environ["PYTHONPATH"] == str(tmp_path / "blender-site")  # Blender's own: kept
+
+
+def test_command_runs_with_a_broken_scipy_on_blenders_pythonpath(tmp_path, monkeypatch,
+                                                                 anim, command):
+    """The command itself, with a PYTHONPATH holding a scipy that raises on import
+    (which the command needs to encode and decode): it runs as without it."""
+    broken = tmp_path / "site" / "scipy"
+    broken.mkdir(parents=True)
+    (broken / "__init__.py").write_text("raise ImportError('the scipy on PYTHONPATH')\n")
+    src, out = tmp_path / "a.npz", tmp_path / "a.smsh"
+    io.write(src, anim)
+    monkeypatch.setenv("PYTHONPATH", str(broken.parent))
+    failed = subprocess.run([command, "encode", str(src), "-o", str(out)],
+                            capture_output=True, text=True)  # what the add-on used to do
+    assert failed.returncode != 0 and "the scipy on PYTHONPATH" in failed.stderr
+    assert not out.exists()
+    run = runner.Run(command, ["encode", str(src), "-o", str(out), "--bases", "12"])
+    assert run.finish().startswith(f"{src} -> {out}: ")
+    run = runner.Run(command, ["decode", str(out), "-o", str(tmp_path / "d.npz")])
+    run.finish()
+    assert io.read(tmp_path / "d.npz").vertices.shape == anim.vertices.shape
+    assert "--clusters" in runner.help_options(runner.run_text(command, ["encode", "--help"]))
 
 
 def test_run_cancel_stops_the_command(tmp_path):

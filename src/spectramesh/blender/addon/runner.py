@@ -2,8 +2,9 @@
 failures into one message.
 
 Blender's Python does not have spectramesh, so the add-on runs the command and exchanges
-plain files with it. Nothing here imports ``bpy``: the tests run this module with any
-Python. Blender 3.4 may run Python 3.10: keep to what 3.10 has.
+plain files with it, in an environment of the command's own (:func:`command_environment`).
+Nothing here imports ``bpy``: the tests run this module with any Python. Blender 3.4 may
+run Python 3.10: keep to what 3.10 has.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import subprocess
 import threading
 import time
 from collections import deque
+from collections.abc import Mapping
 from typing import NamedTuple
 
 COMMAND = "spectramesh"
@@ -32,6 +34,28 @@ _STEP = re.compile(r"^(?P<desc>[^|\[]+?)\s*\[\d+(?::\d\d)+\]$")
 #: An option line of argparse's help: ``  -o OUTPUT, --output OUTPUT   the file to write``.
 _OPTION = re.compile(r"^ {1,8}(?P<flags>-\S.*?)(?: {2,}(?P<help>\S.*))?$")
 _FLAG = re.compile(r"(?<![\w-])(--?[A-Za-z0-9][\w-]*)")
+
+
+#: The variables that point a Python at other packages, another standard library or
+#: another interpreter. Blender passes on the environment of whatever started it, and
+#: studio launchers (or a shell set up for Debian's Blender, whose Python reads them) set
+#: these for *Blender's* Python: the command's Python would then import that folder's
+#: numpy or scipy, or that standard library, instead of its own. So the command runs
+#: without them. Who needs one for the command sets it in a wrapper script and names that
+#: as the command (docs/blender.md). Kept: PYTHONUSERBASE and PYTHONNOUSERSITE (the user's
+#: own ``pip install --user`` site, where a spectramesh installed that way lives; Blender
+#: sets neither), PYTHONSTARTUP (read by interactive interpreters only) and the variables
+#: that change how Python behaves, not which code it runs (PYTHONUTF8, PYTHONWARNINGS...).
+FOREIGN_PYTHON = ("PYTHONPATH", "PYTHONHOME", "PYTHONPLATLIBDIR", "PYTHONEXECUTABLE")
+
+
+def command_environment(environ: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Return the environment to run the command in: ``environ`` (default
+    ``os.environ``, which is Blender's) without the variables of :data:`FOREIGN_PYTHON`."""
+    environ = os.environ if environ is None else environ
+    if os.name == "nt":  # names are case-insensitive there
+        return {k: v for k, v in environ.items() if k.upper() not in FOREIGN_PYTHON}
+    return {k: v for k, v in environ.items() if k not in FOREIGN_PYTHON}
 
 
 class CommandError(Exception):
@@ -160,7 +184,8 @@ def quality_targets(options: dict[str, str]) -> list[tuple[str, str]]:
 
 
 def run_text(command: str, args: list[str], timeout: float = 60.0) -> str:
-    """Run the command to completion and return its standard output.
+    """Run the command to completion (in :func:`command_environment`) and return its
+    standard output.
 
     Raises
     ------
@@ -182,18 +207,21 @@ def run_text(command: str, args: list[str], timeout: float = 60.0) -> str:
 
 
 def _popen_options() -> dict:
-    # No console window flashing up for every run on Windows.
+    # The command's own environment; no console window flashing up for every run on
+    # Windows.
+    options: dict = {"env": command_environment()}
     if os.name == "nt":
-        return {"creationflags": getattr(subprocess, "CREATE_NO_WINDOW", 0)}
-    return {}
+        options["creationflags"] = getattr(subprocess, "CREATE_NO_WINDOW", 0)
+    return options
 
 
 class Run:
     """The spectramesh command running in the background; :meth:`poll` it without blocking.
 
-    Two threads drain its stdout and stderr (so a full pipe never stalls it); stderr is
-    split at carriage returns and newlines, progress bars update :attr:`bar`, and the last
-    other lines are kept for the error message or the summary.
+    It runs in :func:`command_environment`. Two threads drain its stdout and stderr (so a
+    full pipe never stalls it); stderr is split at carriage returns and newlines, progress
+    bars update :attr:`bar`, and the last other lines are kept for the error message or
+    the summary.
 
     Parameters
     ----------
