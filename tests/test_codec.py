@@ -244,6 +244,28 @@ def test_decoding_agrees_across_thread_counts(tmp_path):
     assert np.abs(outs[0] - outs[1]).max() <= 1e-6 * _diag(outs[0])
 
 
+@pytest.mark.parametrize("tool", ["vertex", "spectral", "predictive"])
+def test_streamed_frames_do_not_depend_on_the_thread_count(tool):
+    """decode_frames pins BLAS to one thread as decode()'s cluster tasks do (with two
+    threads its vertex-PCA frames moved by 4e-16): the same bits with 1 or 2 threads, and
+    decode()'s frames to rounding (one frame at a time is not the batch's product)."""
+    from threadpoolctl import threadpool_limits
+
+    from golden.cases import _walker  # big enough for BLAS to split the work
+
+    data = spectramesh.encode(_walker(), tool=tool)
+    ref = spectramesh.decode(data).vertices
+    runs = []
+    for threads in (1, 2):
+        with threadpool_limits(limits=threads):
+            runs.append(dict(codec.decode_frames(data, [30, 3, 17, 0, 47])))
+    for f, X in runs[1].items():
+        assert np.array_equal(X, runs[0][f])
+        assert np.abs(X - ref[f]).max() <= 1e-12 * _diag(ref)
+        if tool == "vertex":
+            assert np.array_equal(X, ref[f])
+
+
 # --------------------------------------------------------------------------- frozen stream
 
 

@@ -10,6 +10,7 @@ from collections import OrderedDict
 from collections.abc import Iterator
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..animation import Animation
 from ..bitstream import SectionTag
@@ -267,15 +268,18 @@ def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
     iso = dec.stream.isolated
     for f in sel.tolist():
         j = int(labels[f])
-        if j in states:
-            states.move_to_end(j)
-        else:
-            while len(states) >= max_states:
-                states.popitem(last=False)
-            states[j] = guard(ClusterState, *dec.cluster_task(j))
-        fr = np.array([f], dtype=np.int64)
-        _, Y = guard(states[j].frames, fr)
-        W = dec.frames_to_world(fr, Y)[0]
-        if iso is not None:
-            W[iso[0]] = apply_rigid(iso[1][f], dec.R[f], dec.t[f])
+        # BLAS on one thread, as in decode()'s cluster tasks: the frames are then decode()'s
+        # bit for bit, whatever the thread count (not across the yield: that is the caller's)
+        with threadpool_limits(limits=1):
+            if j in states:
+                states.move_to_end(j)
+            else:
+                while len(states) >= max_states:
+                    states.popitem(last=False)
+                states[j] = guard(ClusterState, *dec.cluster_task(j))
+            fr = np.array([f], dtype=np.int64)
+            _, Y = guard(states[j].frames, fr)
+            W = dec.frames_to_world(fr, Y)[0]
+            if iso is not None:
+                W[iso[0]] = apply_rigid(iso[1][f], dec.R[f], dec.t[f])
         yield f, W + np.asarray(p.origin)
