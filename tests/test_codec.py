@@ -266,6 +266,18 @@ def test_streamed_frames_do_not_depend_on_the_thread_count(tool):
             assert np.array_equal(X, ref[f])
 
 
+@pytest.mark.parametrize("flags", range(8))
+def test_every_decoder_flag_combination_decodes(flags):
+    """FRAME_CHOICE without DEFORMATION_TRANSFER (4, 6) wrote no transfer mask, which the
+    reader expects whenever FRAME_CHOICE is set: the encoder's own stream was refused."""
+    V, F = synthetic.bumpy_sphere(2)
+    anim = synthetic.bend_animation(V, F, frames=8)
+    data = spectramesh.encode(anim, clusters=2, bases=30, decoder=flags)
+    out = spectramesh.decode(data)
+    assert out.vertices.shape == anim.vertices.shape
+    assert np.abs(out.vertices - anim.vertices).max() <= 0.05 * _diag(anim.vertices)
+
+
 # --------------------------------------------------------------------------- frozen stream
 
 

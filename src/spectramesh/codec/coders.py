@@ -133,7 +133,8 @@ def transfer_choice(basis, dt, P: np.ndarray, C_hat: np.ndarray, Y: np.ndarray,
     key-frame's. The one definition of the choice, for the encoder and rate control.
     """
     if dt is None:
-        return None, P
+        # no transfer to choose; the mask the reader expects with FRAME_CHOICE says so
+        return (np.zeros(len(P), dtype=bool) if flags & DecoderFlags.FRAME_CHOICE else None), P
     re = (basis.U, basis.M, C_hat) if flags & DecoderFlags.REIMPOSE else None
     T = dt.transfer(P, reimpose=re)
     if flags & DecoderFlags.FRAME_CHOICE:
