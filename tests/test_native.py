@@ -133,10 +133,10 @@ def python_outcome(data: bytes) -> tuple[str, dict | None]:
     return "ok", json.loads(json.dumps(info, default=json_default))
 
 
-def python_info_text(path: Path, capsys) -> str:
-    """What ``spectramesh info PATH --json`` prints."""
+def python_info_text(path: Path, capsys, option: str = "--json") -> str:
+    """What ``spectramesh info PATH --json`` (or ``--pretty``) prints."""
     capsys.readouterr()
-    assert main(["info", str(path), "--json"]) == 0
+    assert main(["info", str(path), option]) == 0
     return capsys.readouterr().out
 
 
@@ -156,6 +156,9 @@ def test_info_of_the_frozen_fixtures_is_spectramesh_info(path, capsys):
     res = native(["--info", str(path)])
     assert res.returncode == 0, res.stderr
     assert res.stdout.decode() == python_info_text(path, capsys)
+    res = native(["--info", "--pretty", str(path)])
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.decode() == python_info_text(path, capsys, "--pretty")
 
 
 @pytest.mark.parametrize("name", list(RECIPES))

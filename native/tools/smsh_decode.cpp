@@ -1,6 +1,6 @@
 // smsh-decode: the command line of libsmsh. Today: `smsh-decode --info IN.smsh`, the
-// JSON of `spectramesh info IN.smsh --json`, byte for byte, through the public C API
-// only. Exit codes are those of `spectramesh decode` (README, "Command line").
+// JSON of `spectramesh info IN.smsh --json` (--pretty: of `info --pretty`), byte for
+// byte, through the public C API only. Exit codes are those of `spectramesh decode` (README, "Command line").
 #include <cerrno>
 #include <charconv>
 #include <cstdio>
@@ -13,11 +13,12 @@
 namespace {
 
 const char *kUsage =
-    "usage: smsh-decode --info IN.smsh\n"
+    "usage: smsh-decode --info [--pretty] IN.smsh\n"
     "\n"
     "The native decoder of .smsh streams (in progress: only --info so far).\n"
-    "  --info     print the header, clusters, bit budget and decode cost as JSON\n"
-    "             (the same as `spectramesh info IN.smsh --json`)\n"
+    "  --info     print the header, clusters, bit budget and decode cost as one line\n"
+    "             of JSON (the same as `spectramesh info IN.smsh --json`)\n"
+    "  --pretty   the same JSON indented (as `spectramesh info IN.smsh --pretty`)\n"
     "  -h, --help this help\n"
     "IN.smsh may be - for stdin.\n"
     "Exit codes: 0 ok, 1 internal error, 2 usage, 3 unreadable input, 4 corrupt or\n"
@@ -124,8 +125,19 @@ struct Json {
     Json &add(const std::string &key, Json v) { items.emplace_back(key, std::move(v)); return *this; }
     Json &push(Json v) { items.emplace_back("", std::move(v)); return *this; }
 
+    // json.dumps(indent=2) with depth >= 0; json.dumps() on one line with depth < 0
     void dump(std::string &o, int depth) const {
         if (kind == SCALAR) { o += text; return; }
+        if (depth < 0) {
+            o += kind == LIST ? "[" : "{";
+            for (size_t i = 0; i < items.size(); ++i) {
+                if (i) o += ", ";
+                if (kind == OBJECT) o += py_string(items[i].first) + ": ";
+                items[i].second.dump(o, -1);
+            }
+            o += kind == LIST ? "]" : "}";
+            return;
+        }
         const char *open = kind == LIST ? "[" : "{", *close = kind == LIST ? "]" : "}";
         if (items.empty()) { o += open; o += close; return; }
         o += open;
@@ -257,7 +269,7 @@ int read_all(const std::string &path, std::vector<uint8_t> &out) {
 }  // namespace
 
 int main(int argc, char **argv) {
-    bool want_info = false;
+    bool want_info = false, pretty = false;
     std::vector<std::string> inputs;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
@@ -266,6 +278,7 @@ int main(int argc, char **argv) {
             return 0;
         }
         if (a == "--info") want_info = true;
+        else if (a == "--pretty") pretty = true;
         else if (a.size() > 1 && a[0] == '-' && a != "-") return error(2, "unrecognized argument: " + a);
         else inputs.push_back(a);
     }
@@ -283,7 +296,7 @@ int main(int argc, char **argv) {
     if (st != SMSH_OK)
         return error(smsh_status_exit_code(st), std::string(smsh_status_name(st)) + ": " + smsh_last_error_message());
     std::string out;
-    info(s, inputs[0]).dump(out, 0);
+    info(s, inputs[0]).dump(out, pretty ? 0 : -1);
     out += "\n";
     smsh_close(s);
     if (std::fwrite(out.data(), 1, out.size(), stdout) != out.size() || std::fflush(stdout) != 0)
