@@ -38,6 +38,10 @@ FUZZ = sorted((ROOT / "tests" / "fuzz" / "crashes").glob("*.smsh")) + sorted(
     (ROOT / "tests" / "fuzz" / "corpus").glob("*.smsh"))
 
 _SHOWN = NATIVE.relative_to(ROOT) if NATIVE.is_relative_to(ROOT) else NATIVE
+if not NATIVE.is_file() and os.environ.get("CI"):
+    # .ci/run builds it before `make test`: a missing build there is a failure, not a skip
+    raise RuntimeError(f"the native decoder is not built in CI ({_SHOWN} absent: .ci/run "
+                       "runs `make native` first)")
 pytestmark = pytest.mark.skipif(
     not NATIVE.is_file(),
     reason=f"the native decoder is not built ({_SHOWN} absent: `make native`)")
