@@ -24,7 +24,8 @@ endif()
 # Compiled once: into libsmsh.so (only the C API exported: a stable ABI, the C++ inside
 # hidden) and into the unit tests, which also test the internals.
 add_library(smsh_objects OBJECT
-  src/reader.cpp src/container.cpp src/entropy.cpp src/stream.cpp src/capi.cpp)
+  src/reader.cpp src/container.cpp src/entropy.cpp src/stream.cpp src/capi.cpp
+  src/connectivity.cpp)
 target_include_directories(smsh_objects PUBLIC include PRIVATE src)
 set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
                       CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
@@ -42,7 +43,8 @@ if(SMSH_TESTS)
   enable_testing()
   add_executable(smsh_tests
     tests/test_primitives.cpp tests/test_container.cpp tests/test_entropy.cpp
-    tests/test_api.cpp)
+    tests/test_api.cpp
+    tests/test_connectivity.cpp)
   target_sources(smsh_tests PRIVATE $<TARGET_OBJECTS:smsh_objects>)
   target_include_directories(smsh_tests PRIVATE include src)
   target_link_libraries(smsh_tests PRIVATE GTest::gtest GTest::gtest_main)

@@ -3,6 +3,7 @@
 #include <new>
 
 #include "internal.hpp"
+#include "connectivity.hpp"  // slice: CONNECTIVITY (n-conn)
 
 struct smsh_stream {
     std::vector<uint8_t> bytes;
@@ -301,6 +302,37 @@ smsh_status smsh_ghost(const smsh_stream *s, smsh_ghost_info *out) {
 int64_t smsh_ghost_detail_frame(const smsh_stream *s, uint32_t d) {
     if (!s || !s->ghost || d >= s->g.details.size()) return -1;
     return int64_t(s->g.details[d]);
+}
+
+/* ------------------------------------------------ faces (slice: CONNECTIVITY, n-conn) */
+
+smsh_status smsh_read_faces(const smsh_stream *s, int32_t *out, size_t n_faces) {
+    if (!s || !out) return set_error(SMSH_ERR_INVALID_ARGUMENT, "smsh_read_faces: NULL argument");
+    const smsh::Container &c = s->ghost ? s->g.container : s->single.container;
+    const smsh::Params &p = s->ghost ? s->g.params : s->single.params;
+    if (n_faces != p.faces)
+        return set_error(SMSH_ERR_INVALID_ARGUMENT, "smsh_read_faces: n_faces must be " +
+                                                        std::to_string(p.faces));
+    return guarded([&] {
+        for (const smsh::Section &sec : c.sections)
+            if (sec.tag == smsh::TAG_CONNECTIVITY) {
+                std::vector<int32_t> F = smsh::decode_connectivity(sec.payload, p.vertices, p.faces);
+                if (!F.empty()) std::memcpy(out, F.data(), F.size() * sizeof(int32_t));
+                return;
+            }
+        smsh::fail(SMSH_ERR_CORRUPT, "missing CONNECTIVITY section");
+    });
+}
+
+smsh_status smsh_decode_connectivity(const void *payload, size_t size, uint32_t n_vertices,
+                                     uint32_t n_faces, int32_t *out) {
+    if ((!payload && size) || (!out && n_faces))
+        return set_error(SMSH_ERR_INVALID_ARGUMENT, "smsh_decode_connectivity: NULL argument");
+    return guarded([&] {
+        smsh::Bytes b{static_cast<const uint8_t *>(payload), size};
+        std::vector<int32_t> F = smsh::decode_connectivity(b, n_vertices, n_faces);
+        if (!F.empty()) std::memcpy(out, F.data(), F.size() * sizeof(int32_t));
+    });
 }
 
 }  // extern "C"
