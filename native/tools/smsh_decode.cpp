@@ -19,6 +19,8 @@ const char *kUsage =
     "  --info     print the header, clusters, bit budget and decode cost as one line\n"
     "             of JSON (the same as `spectramesh info IN.smsh --json`)\n"
     "  --pretty   the same JSON indented (as `spectramesh info IN.smsh --pretty`)\n"
+    "  --faces OUT.txt|-  write the faces, one `a b c` line each, as the Python decoder\n"
+    "             returns them (decoder limits: the defaults)\n"
     "  -h, --help this help\n"
     "IN.smsh may be - for stdin.\n"
     "Exit codes: 0 ok, 1 internal error, 2 usage, 3 unreadable input, 4 corrupt or\n"
@@ -266,10 +268,36 @@ int read_all(const std::string &path, std::vector<uint8_t> &out) {
     return 0;
 }
 
+// --faces (slice: CONNECTIVITY): the faces of IN as text lines "a b c".
+int write_faces(const std::string &in, const std::string &path) {
+    std::vector<uint8_t> data;
+    if (int rc = read_all(in, data)) return rc;
+    smsh_stream *s = nullptr;
+    smsh_status st = smsh_open(data.data(), data.size(), nullptr, &s);
+    std::vector<int32_t> F;
+    if (st == SMSH_OK) {
+        F.resize(size_t(smsh_faces(s)) * 3);
+        st = smsh_read_faces(s, F.data(), smsh_faces(s));
+        smsh_close(s);
+    }
+    if (st != SMSH_OK)
+        return error(smsh_status_exit_code(st), std::string(smsh_status_name(st)) + ": " + smsh_last_error_message());
+    std::string out;
+    for (size_t t = 0; t < F.size(); t += 3)
+        out += std::to_string(F[t]) + " " + std::to_string(F[t + 1]) + " " + std::to_string(F[t + 2]) + "\n";
+    FILE *f = path == "-" ? stdout : std::fopen(path.c_str(), "wb");
+    if (!f) return error(5, path + ": cannot write: " + std::strerror(errno));
+    bool ok = std::fwrite(out.data(), 1, out.size(), f) == out.size();
+    ok = (f == stdout ? std::fflush(f) : std::fclose(f)) == 0 && ok;
+    if (!ok) return error(5, path + ": cannot write: " + std::strerror(errno));
+    return 0;
+}
+
 }  // namespace
 
 int main(int argc, char **argv) {
     bool want_info = false, pretty = false;
+    std::string faces_out;  // --faces (slice: CONNECTIVITY)
     std::vector<std::string> inputs;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
@@ -279,10 +307,12 @@ int main(int argc, char **argv) {
         }
         if (a == "--info") want_info = true;
         else if (a == "--pretty") pretty = true;
+        else if (a == "--faces" && i + 1 < argc) faces_out = argv[++i];
         else if (a.size() > 1 && a[0] == '-' && a != "-") return error(2, "unrecognized argument: " + a);
         else inputs.push_back(a);
     }
     if (inputs.size() != 1) return error(2, "give one input stream (IN.smsh, or - for stdin)");
+    if (!want_info && !faces_out.empty()) return write_faces(inputs[0], faces_out);
     if (!want_info)
         return error(2, "decoding to a file is not implemented yet in the native decoder; "
                         "use --info (or `spectramesh decode`)");
