@@ -30,9 +30,6 @@ from spectramesh.errors import FormatError, SpectrameshError
 from spectramesh.samples import synthetic
 from test_native import FIXTURES, NATIVE, RECIPES, pytestmark, streams  # noqa: F401
 
-#: the connectivity method libsmsh does not decode yet (the coder's face order)
-NOT_YET = 2
-
 
 def native_faces(data: bytes) -> tuple[str, np.ndarray | None]:
     """``("ok", faces)`` or ``(error class, None)`` from ``smsh-decode --faces - -``."""
@@ -54,9 +51,6 @@ def connectivity(data: bytes) -> bytes:
 
 def check_stream(data: bytes) -> None:
     got, F = native_faces(data)
-    if connectivity(data)[0] == NOT_YET:
-        assert got == "InternalError"
-        pytest.xfail("connectivity method 2 is not decoded by libsmsh yet")
     assert got == "ok"
     want = decode(data).faces
     assert F.shape == want.shape and np.array_equal(F, want)
@@ -110,11 +104,12 @@ def _python(payload: bytes, n: int, m: int) -> tuple[str, np.ndarray | None]:
         return type(exc).__name__, None
 
 
-def test_faces_of_other_meshes_through_the_c_function():
+@pytest.mark.parametrize("any_order", [False, True], ids=["method1", "method2"])
+def test_faces_of_other_meshes_through_the_c_function(any_order):
     """Several components, soups, repeated and flipped faces, unreferenced vertices."""
     lib = _library()
     for name, (F, nv) in _meshes().items():
-        payload = encode_connectivity(F, nv)
+        payload = encode_connectivity(F, nv, any_order=any_order)
         want = decode_connectivity(payload, nv, len(F))
         out = np.zeros((len(F), 3), np.int32)
         st = lib.smsh_decode_connectivity(payload, len(payload), nv, len(F), out.ctypes.data)
@@ -135,10 +130,10 @@ def _in_stream(data: bytes, payload: bytes) -> bytes:
                                   for t, mv in sections])
 
 
-@pytest.fixture(scope="module")
-def host(streams):  # noqa: F811
-    """The "vertex_pca" stream (method 1) and its CONNECTIVITY payload."""
-    data = streams["vertex_pca"]
+@pytest.fixture(scope="module", params=["vertex_pca", "vertex_pca_any_face_order"])
+def host(request, streams):  # noqa: F811
+    """A stream (method 1, method 2) and its CONNECTIVITY payload."""
+    data = streams[request.param]
     return data, connectivity(data)
 
 
@@ -167,7 +162,6 @@ def _judge(host, payload: bytes, what: str) -> str:
 
 def test_every_prefix_of_the_payload_is_refused_alike(host):
     payload = host[1]
-    assert payload[0] == 1
     for k in range(len(payload)):
         assert _judge(host, payload[:k], f"prefix {k}") != "ok"
 

@@ -181,9 +181,8 @@ int64_t smsh_ghost_detail_frame(const smsh_stream *stream, uint32_t d);
 /* The faces of the stream (of the full mesh for a ghost stream), row-major, 3 vertex
  * indices per face, exactly as the Python decoder returns them (`spectramesh.decode(...)
  * .faces`: same order, same first corner). n_faces must be smsh_faces(stream); out
- * holds 3 * n_faces values. Decodes CONNECTIVITY each call. Methods 0 and 1 (the
- * default: the caller's face order); method 2 (`--any-face-order`) is not decoded yet:
- * SMSH_ERR_INTERNAL. */
+ * holds 3 * n_faces values. Decodes CONNECTIVITY each call: methods 0, 1 (the caller's
+ * face order) and 2 (`--any-face-order`: the coder's order, as the Python returns it). */
 smsh_status smsh_read_faces(const smsh_stream *stream, int32_t *out, size_t n_faces);
 /* The same for a bare CONNECTIVITY payload (what coding.connectivity.decode_connectivity
  * reads) with PARAMS' counts; every byte must be used. */

@@ -1,11 +1,12 @@
 // CONNECTIVITY (tag 2), written from docs/format.md "CONNECTIVITY (tag 2)": method 1 (the
-// gated face-by-face coder, the default) and method 0 (the in-order corner coder of
-// format 1.0). Method 2 (the coder's order) is not decoded yet: SMSH_ERR_INTERNAL.
+// gated face-by-face coder, the default), method 0 (the in-order corner coder of format
+// 1.0) and method 2 (the fan conquest in the coder's order).
 #include "connectivity.hpp"
 
 #include <algorithm>
 #include <ext/pb_ds/assoc_container.hpp>
 #include <ext/pb_ds/tree_policy.hpp>
+#include <queue>
 #include <string>
 #include <unordered_map>
 #include <unordered_set>
@@ -484,6 +485,440 @@ std::vector<int32_t> read_in_order(Reader &r, int64_t n, int64_t m) {
     return F;
 }
 
+// ------------------------------------------------------------------ method 2
+
+constexpr int64_t N_DEG = 8, N_CANDIDATES = 8, ESC = 8, REUSE = 9, N_LABEL_SYMBOLS = 10;
+constexpr int64_t K_NEW = 0, K_NEWD = 1, K_SPLIT = 2, K_MERGE = 3;
+constexpr size_t Q_LEFT = 0, Q_CLOSE = Q_LEFT + N_DEG + 3, Q_RIGHT = Q_CLOSE + 1,
+                 Q_KIND = Q_RIGHT + N_DEG + 1, Q_OFFSET = Q_KIND + 3, Q_MVERT = Q_OFFSET + 1,
+                 Q_MOCC = Q_MVERT + 1, Q_LAB = Q_MOCC + 1, Q_ESC = Q_LAB + 6,
+                 Q_REUSE = Q_ESC + 1, Q_N_BANDS = Q_REUSE + 1;
+constexpr uint64_t MAX_COMPONENTS = uint64_t(1) << 23;
+
+struct Refs {
+    int64_t lv, lr, ll, lrr, par;
+};
+
+struct Conquest {
+    Reader &r;
+    int64_t n, m, rule, esc_mode;
+    std::vector<std::vector<int64_t>> bands;
+    std::vector<size_t> pos;
+    // vertices
+    std::vector<int64_t> deg, lab;
+    std::vector<std::vector<int64_t>> occ;
+    // nodes
+    std::vector<int64_t> vtx, nxt, prv, opp, lid;
+    std::vector<char> nalive;
+    // loops
+    std::vector<int64_t> size, resume;
+    std::vector<char> alive;
+    std::vector<int64_t> stack;
+    std::priority_queue<std::pair<int64_t, int64_t>, std::vector<std::pair<int64_t, int64_t>>,
+                        std::greater<std::pair<int64_t, int64_t>>>
+        heap;
+    int64_t cur = -1, focus = -1;
+    RankSet used;
+    std::unordered_set<int64_t> used_set;
+    int64_t last = -1, last2 = -1, prev_lsym = ESC;
+    std::vector<int32_t> faces;
+    int64_t n_real = 0;
+
+    Conquest(Reader &r_, int64_t n_, int64_t m_) : r(r_), n(n_), m(m_), rule(0), esc_mode(0) {}
+
+    [[noreturn]] void bad(const std::string &msg) const { r.corrupt("connectivity: " + msg); }
+
+    int64_t take(size_t b) {
+        if (pos[b] >= bands[b].size()) bad("band " + std::to_string(b) + " exhausted");
+        return bands[b][pos[b]++];
+    }
+
+    bool flag(size_t b) {
+        int64_t x = take(b);
+        if (x != 0 && x != 1) bad("flag " + std::to_string(x) + " in band " + std::to_string(b));
+        return x == 1;
+    }
+
+    int64_t vertex(int64_t label) {
+        if (label >= 0 && used_set.insert(label).second) {
+            used.insert(label);
+            last2 = last;
+            last = label;
+        }
+        deg.push_back(0);
+        lab.push_back(label);
+        occ.emplace_back();
+        return int64_t(lab.size()) - 1;
+    }
+
+    int64_t node(int64_t u, int64_t loop, int64_t o) {
+        int64_t i = int64_t(vtx.size());
+        vtx.push_back(u);
+        nxt.push_back(i);
+        prv.push_back(i);
+        opp.push_back(o);
+        lid.push_back(loop);
+        occ[size_t(u)].push_back(i);
+        nalive.push_back(1);
+        if (rule) heap.push({lab[size_t(u)] >= 0 ? lab[size_t(u)] : n, i});
+        return i;
+    }
+
+    void kill(int64_t i) {
+        remove_first(occ[size_t(vtx[size_t(i)])], i);
+        nalive[size_t(i)] = 0;
+    }
+
+    void next_focus() {
+        while (!heap.empty()) {
+            int64_t i = heap.top().second;
+            heap.pop();
+            if (nalive[size_t(i)]) {
+                cur = lid[size_t(i)];
+                focus = i;
+                return;
+            }
+        }
+        cur = focus = -1;
+    }
+
+    void link(int64_t i, int64_t j) {
+        nxt[size_t(i)] = j;
+        prv[size_t(j)] = i;
+    }
+
+    void face(int64_t a, int64_t b, int64_t c) {
+        deg[size_t(a)] += 1;
+        deg[size_t(b)] += 1;
+        deg[size_t(c)] += 1;
+        int64_t la = lab[size_t(a)], lb = lab[size_t(b)], lc = lab[size_t(c)];
+        if (la >= 0 && lb >= 0 && lc >= 0) {
+            faces.push_back(int32_t(la));
+            faces.push_back(int32_t(lb));
+            faces.push_back(int32_t(lc));
+            n_real += 1;
+        }
+    }
+
+    int64_t new_loop(int64_t res) {
+        size.push_back(0);
+        resume.push_back(res);
+        alive.push_back(1);
+        return int64_t(size.size()) - 1;
+    }
+
+    void pop() {
+        while (!stack.empty()) {
+            int64_t k = stack.back();
+            stack.pop_back();
+            if (alive[size_t(k)]) {
+                cur = k;
+                focus = resume[size_t(k)];
+                return;
+            }
+        }
+        cur = focus = -1;
+    }
+
+    size_t deg_class(int64_t u) const {
+        if (lab[size_t(u)] < 0) return size_t(N_DEG);
+        int64_t d = deg[size_t(u)];
+        if (d < 1) fail(SMSH_ERR_INTERNAL, "connectivity: a vertex of degree 0 on a loop");
+        return size_t(std::min(d, N_DEG) - 1);
+    }
+    size_t left_context() const {
+        int64_t v = vtx[size_t(focus)];
+        if (size[size_t(cur)] == 3) return Q_LEFT + size_t(N_DEG) + (deg[size_t(v)] == 1 ? 1 : 2);
+        return Q_LEFT + deg_class(v);
+    }
+    size_t right_context() const { return Q_RIGHT + deg_class(vtx[size_t(nxt[size_t(focus)])]); }
+    size_t kind_context() const {
+        if (lab[size_t(vtx[size_t(focus)])] < 0) return Q_KIND + 1;
+        return Q_KIND + (lab[size_t(vtx[size_t(nxt[size_t(focus)])])] < 0 ? 2 : 0);
+    }
+
+    void seed(int64_t a, int64_t b, int64_t c) {
+        int64_t k = new_loop(-1);
+        int64_t na = node(a, k, c), nb = node(b, k, a), nc = node(c, k, b);
+        link(na, nb);
+        link(nb, nc);
+        link(nc, na);
+        size[size_t(k)] = 3;
+        resume[size_t(k)] = na;
+        cur = k;
+        focus = na;
+        if (rule) next_focus();
+        face(a, b, c);
+    }
+
+    void op_new(int64_t x) {
+        int64_t o = focus, rn = nxt[size_t(o)];
+        int64_t v = vtx[size_t(o)], vr = vtx[size_t(rn)];
+        int64_t ox = node(x, cur, v);
+        link(ox, rn);
+        link(o, ox);
+        opp[size_t(o)] = vr;
+        size[size_t(cur)] += 1;
+        face(vr, v, x);
+    }
+
+    void op_cl() {
+        int64_t o = focus, l = prv[size_t(o)], rn = nxt[size_t(o)], v = vtx[size_t(o)];
+        face(vtx[size_t(rn)], v, vtx[size_t(l)]);
+        link(l, rn);
+        opp[size_t(l)] = v;
+        kill(o);
+        size[size_t(cur)] -= 1;
+        if (rule) next_focus();
+        else focus = l;
+    }
+
+    void op_cr() {
+        int64_t o = focus, rn = nxt[size_t(o)], rr = nxt[size_t(rn)];
+        face(vtx[size_t(rn)], vtx[size_t(o)], vtx[size_t(rr)]);
+        link(o, rr);
+        opp[size_t(o)] = vtx[size_t(rn)];
+        kill(rn);
+        size[size_t(cur)] -= 1;
+    }
+
+    void op_close() {
+        int64_t o = focus, l = prv[size_t(o)], rn = nxt[size_t(o)];
+        face(vtx[size_t(rn)], vtx[size_t(o)], vtx[size_t(l)]);
+        kill(o);
+        kill(l);
+        kill(rn);
+        alive[size_t(cur)] = 0;
+        if (rule) next_focus();
+        else pop();
+    }
+
+    int64_t node_at(int64_t d) const {
+        int64_t L = size[size_t(cur)], i = focus;
+        if (d <= L - d)
+            for (int64_t s = 0; s < d; ++s) i = nxt[size_t(i)];
+        else
+            for (int64_t s = 0; s < L - d; ++s) i = prv[size_t(i)];
+        return i;
+    }
+
+    void op_split(int64_t d) {
+        int64_t o = focus, L = size[size_t(cur)], k = cur, rn = nxt[size_t(o)];
+        int64_t y = node_at(d);
+        int64_t v = vtx[size_t(o)], vy = vtx[size_t(y)], vr = vtx[size_t(rn)];
+        int64_t nw = new_loop(rn), front, back;
+        if (d <= L - d) {
+            int64_t i = rn;
+            for (int64_t s = 0; s < d; ++s) {
+                lid[size_t(i)] = nw;
+                i = nxt[size_t(i)];
+            }
+            front = k;
+            back = nw;
+        } else {
+            int64_t i = nxt[size_t(y)];
+            while (i != o) {
+                lid[size_t(i)] = nw;
+                i = nxt[size_t(i)];
+            }
+            lid[size_t(o)] = nw;
+            front = nw;
+            back = k;
+            resume[size_t(k)] = rn;
+        }
+        int64_t y2 = node(vy, front, opp[size_t(y)]);
+        link(y2, nxt[size_t(y)]);
+        link(o, y2);
+        link(y, rn);
+        opp[size_t(o)] = vr;
+        opp[size_t(y)] = v;
+        size[size_t(front)] = L - d + 1;
+        size[size_t(back)] = d;
+        if (!rule) stack.push_back(back);
+        cur = front;
+        face(vr, v, vy);
+    }
+
+    void op_merge(int64_t z) {
+        int64_t o = focus, k = cur, k2 = lid[size_t(z)], rn = nxt[size_t(o)];
+        int64_t v = vtx[size_t(o)], vz = vtx[size_t(z)], vr = vtx[size_t(rn)];
+        bool first = size[size_t(k)] >= size[size_t(k2)];
+        int64_t keep = first ? k : k2, drop = first ? k2 : k, start = first ? z : o;
+        int64_t i = start;
+        do {
+            lid[size_t(i)] = keep;
+            i = nxt[size_t(i)];
+        } while (i != start);
+        int64_t z2 = node(vz, keep, opp[size_t(z)]);
+        link(z2, nxt[size_t(z)]);
+        link(o, z2);
+        link(z, rn);
+        opp[size_t(o)] = vr;
+        opp[size_t(z)] = v;
+        size[size_t(keep)] = size[size_t(k)] + size[size_t(k2)] + 1;
+        alive[size_t(drop)] = 0;
+        cur = keep;
+        face(vr, v, vz);
+    }
+
+    Refs label_refs() const {
+        int64_t o = focus, rn = nxt[size_t(o)];
+        auto of = [&](int64_t u, int64_t dflt) {
+            int64_t x = lab[size_t(u)];
+            return x >= 0 ? x : dflt;
+        };
+        int64_t lv = of(vtx[size_t(o)], last), lr = of(vtx[size_t(rn)], last);
+        int64_t par = std::min(std::max(lv + lr - of(opp[size_t(o)], lv), int64_t(0)), n - 1);
+        return {lv, lr, of(vtx[size_t(prv[size_t(o)])], lv), of(vtx[size_t(nxt[size_t(rn)])], lr),
+                par};
+    }
+
+    int64_t unused_rank(int64_t x) const {
+        x = std::min(std::max(x, int64_t(0)), n);
+        return x - used.rank(x);
+    }
+
+    int64_t unused_label(int64_t q) const {
+        if (q < 0 || q >= n - used.size()) return NONE;
+        int64_t lo = 0, hi = used.size();
+        while (lo < hi) {
+            int64_t mid = (lo + hi) / 2;
+            if (used.at(mid) - mid <= q) lo = mid + 1;
+            else hi = mid;
+        }
+        return q + lo;
+    }
+
+    int64_t label(const Refs *refs) {
+        static const size_t LCLASS[N_LABEL_SYMBOLS] = {0, 1, 2, 3, 3, 3, 3, 3, 4, 5};
+        int64_t sym = take(Q_LAB + LCLASS[prev_lsym]);
+        int64_t lb = NONE;
+        if (sym < N_CANDIDATES) {
+            std::vector<int64_t> seq;
+            if (!refs)
+                seq = {last + 1, last - 1, last + 2, last2 + 1};
+            else
+                seq = {last + 1,     refs->lr + 1,  refs->lr - 1,  refs->lv + 1, refs->lv - 1,
+                       last - 1,     refs->par,     refs->ll + 1,  refs->ll - 1, refs->lrr + 1,
+                       refs->lrr - 1, last2 + 1,    last2 - 1};
+            std::vector<int64_t> cand;
+            for (int64_t c : seq)
+                if (c >= 0 && c < n && !used_set.count(c) && !contains(cand, c)) {
+                    cand.push_back(c);
+                    if (int64_t(cand.size()) == N_CANDIDATES) break;
+                }
+            if (sym >= int64_t(cand.size()))
+                bad("label candidate " + std::to_string(sym) + " of " + std::to_string(cand.size()));
+            lb = cand[size_t(sym)];
+        } else if (sym == ESC) {
+            int64_t ref;
+            if (!refs) ref = esc_mode == 4 ? 0 : last + 1;
+            else {
+                const int64_t e[5] = {last + 1, refs->lr, refs->lv, refs->par, 0};
+                ref = e[esc_mode];
+            }
+            lb = unused_label(add(unused_rank(ref), take(Q_ESC)));
+            if (lb == NONE) bad("ESC label out of range");
+        } else if (sym == REUSE) {
+            int64_t j = add(used.rank(refs ? refs->lv : last), take(Q_REUSE));
+            if (j < 0 || j >= used.size()) bad("REUSE label out of range");
+            lb = used.at(j);
+        } else {
+            bad("label symbol " + std::to_string(sym));
+        }
+        prev_lsym = sym;
+        return vertex(lb);
+    }
+
+    std::vector<int32_t> run(int64_t n_comp) {
+        for (int64_t comp = 0; comp < n_comp; ++comp) {
+            int64_t a = label(nullptr), b = label(nullptr), c = label(nullptr);
+            seed(a, b, c);
+            while (cur >= 0) {
+                if (n_real > m) bad("more faces than declared");
+                int64_t L = size[size_t(cur)];
+                if (L >= 3) {
+                    if (flag(left_context())) {
+                        if (L == 3 && flag(Q_CLOSE)) op_close();
+                        else op_cl();
+                        continue;
+                    }
+                    if (flag(right_context())) {
+                        op_cr();
+                        continue;
+                    }
+                }
+                int64_t kind = take(kind_context());
+                if (kind == K_NEW) {
+                    Refs refs = label_refs();
+                    op_new(label(&refs));
+                } else if (kind == K_NEWD) {
+                    op_new(vertex(-1));
+                } else if (kind == K_SPLIT) {
+                    if (L < 3) bad("split of a loop of two");
+                    int64_t v = take(Q_OFFSET);
+                    int64_t d = v >= 0 ? add(v, 2) : add(L, v);
+                    if (!(d >= 2 && d < L))
+                        bad("split offset " + std::to_string(v) + " in a loop of " + std::to_string(L));
+                    op_split(d);
+                } else if (kind == K_MERGE) {
+                    int64_t t = take(Q_MVERT), j = take(Q_MOCC);
+                    int64_t nv = int64_t(lab.size());
+                    if (t < 0 || t >= nv) bad("merge target out of range");
+                    int64_t u = nv - 1 - t;
+                    if (j < 0 || j >= int64_t(occ[size_t(u)].size())) bad("merge target out of range");
+                    int64_t z = occ[size_t(u)][size_t(j)];
+                    if (lid[size_t(z)] == cur) bad("merge within one loop");
+                    op_merge(z);
+                } else {
+                    bad("unknown operation " + std::to_string(kind));
+                }
+            }
+        }
+        if (n_real != m)
+            bad(std::to_string(n_real) + " faces decoded, " + std::to_string(m) + " declared");
+        for (size_t b = 0; b < Q_N_BANDS; ++b)
+            if (pos[b] != bands[b].size()) bad("values left over after the last face");
+        return std::move(faces);
+    }
+};
+
+std::vector<int32_t> read_any_order(Reader &r, int64_t n, int64_t m) {
+    Conquest d(r, n, m);
+    size_t at = r.pos();
+    uint64_t n_comp = r.varint("component count", MAX_COMPONENTS);
+    if (n_comp > uint64_t(m) || (m && !n_comp))
+        r.corrupt(std::to_string(n_comp) + " components for " + std::to_string(m) + " faces", at);
+    at = r.pos();
+    d.rule = r.u8("focus rule");
+    if (d.rule >= 2) r.corrupt("unknown focus rule " + std::to_string(d.rule), at);
+    at = r.pos();
+    d.esc_mode = r.u8("ESC mode");
+    if (d.esc_mode >= 5) r.corrupt("unknown ESC mode " + std::to_string(d.esc_mode), at);
+    at = r.pos();
+    uint64_t limit = std::min(20 * uint64_t(m) + 6 * n_comp, MAX_COUNT), sum = 0;
+    std::vector<uint64_t> counts(Q_N_BANDS);
+    for (auto &c : counts) {
+        c = r.varint("band size", limit);
+        sum += c;
+    }
+    if (sum > limit) r.corrupt("connectivity band sizes exceed the face count", at);
+    std::vector<uint64_t> nonzero;
+    for (uint64_t c : counts)
+        if (c) nonzero.push_back(c);
+    std::vector<std::vector<int64_t>> coded = read_bands(r, nonzero);
+    d.bands.resize(Q_N_BANDS);
+    d.pos.assign(Q_N_BANDS, 0);
+    for (size_t i = 0, j = 0; i < Q_N_BANDS; ++i)
+        if (counts[i]) d.bands[i] = std::move(coded[j++]);
+    for (size_t i = Q_LAB; i < Q_ESC; ++i)
+        for (auto &v : d.bands[i]) {
+            int64_t s = v >= 0 ? 2 * v : -2 * v - 1;
+            v = (v > 5 || v < -5 || s >= N_LABEL_SYMBOLS) ? N_LABEL_SYMBOLS : s;
+        }
+    return d.run(int64_t(n_comp));
+}
+
 }  // namespace
 
 std::vector<int32_t> decode_connectivity(Bytes payload, uint64_t n_vertices, uint64_t n_faces) {
@@ -506,9 +941,7 @@ std::vector<int32_t> decode_connectivity(Bytes payload, uint64_t n_vertices, uin
     } else if (method == 1) {
         F = read_gated(r, int64_t(n), int64_t(m));
     } else {
-        fail(SMSH_ERR_INTERNAL,
-             "connectivity method 2 (the coder's face order) is not decoded by libsmsh yet",
-             "connectivity", int64_t(at));
+        F = read_any_order(r, int64_t(n), int64_t(m));
     }
     r.expect_end("connectivity");
     return F;

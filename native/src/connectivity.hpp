@@ -1,4 +1,4 @@
-// CONNECTIVITY (tag 2): docs/format.md "CONNECTIVITY (tag 2)", methods 0 and 1.
+// CONNECTIVITY (tag 2): docs/format.md "CONNECTIVITY (tag 2)", methods 0, 1 and 2.
 #pragma once
 
 #include <cstdint>

@@ -1,8 +1,8 @@
 """Write the CONNECTIVITY test vectors of the native decoder (tests/data/connectivity_*).
 
 Each ``connectivity_NAME.bin`` is a CONNECTIVITY payload the Python writes (method 1, the
-default; method 0 by the small format-1.0 encoder below, which the package no longer
-has), beside ``connectivity_NAME.txt``: a line ``n_vertices n_faces``, then one face per
+default; ``any_*``: method 2, each focus rule and ESC reference forced; ``legacy_*``:
+method 0, by the small format-1.0 encoder below, which the package no longer has), beside ``connectivity_NAME.txt``: a line ``n_vertices n_faces``, then one face per
 line, exactly as ``decode_connectivity`` returns them. Rerun from the repository root
 only to add vectors:
 
@@ -17,6 +17,7 @@ import numpy as np
 
 from spectramesh.bitstream.primitives import ByteWriter
 from spectramesh.coding import connectivity as C
+from spectramesh.coding import conquest
 from spectramesh.coding.entropy import write_bands
 from spectramesh.samples import synthetic
 
@@ -87,6 +88,18 @@ def cases() -> dict[str, tuple[np.ndarray, int]]:
         "soup": (soup, 300),
         "shuffled": (shuffled, n),
         "empty": (np.zeros((0, 3), np.int64), 5),
+        "any_sphere_r0_e0": (sphere, n),
+        "any_sphere_r1_e4": (sphere, n),
+        "any_shuffled_r0_e2": (shuffled, n),
+        "any_shuffled_r1_e1": (shuffled, n),
+        "any_two_spheres_r1_e3": (two, 2 * n),
+        "any_grid_r0_e4": (grid, 56),
+        "any_nonmanifold_r0_e1": (nonmanifold, 7),
+        "any_nonmanifold_r1_e0": (nonmanifold, 7),
+        "any_degenerate_r0_e3": (odd, 12),
+        "any_soup_r1_e2": (soup, 300),
+        "any_soup_r0_e0": (soup, 300),
+        "any_isolated_r0_e0": (sphere + 3, n + 7),
         "legacy_sphere": (sphere, n),
         "legacy_soup": (soup, 300),
         "legacy_degenerate": (odd, 12),
@@ -97,9 +110,17 @@ def main() -> None:
     OUT.mkdir(exist_ok=True)
     for name, (F, n) in cases().items():
         F = np.asarray(F, np.int64)
-        data = encode_in_order(F, n) if name.startswith("legacy") else C.encode_connectivity(F, n)
+        if name.startswith("any"):
+            rule, esc = int(name[-4]), int(name[-1])
+            w = ByteWriter()
+            want = conquest.write_any_order(w, F, n, rule=rule, esc_mode=esc)
+            data = w.getvalue()
+        else:
+            want = F
+            data = encode_in_order(F, n) if name.startswith("legacy") else \
+                C.encode_connectivity(F, n)
         got = C.decode_connectivity(data, n, len(F))
-        assert np.array_equal(got, F), name
+        assert np.array_equal(got, want), name
         (OUT / f"connectivity_{name}.bin").write_bytes(data)
         lines = [f"{n} {len(F)}"] + [" ".join(map(str, f)) for f in got.tolist()]
         (OUT / f"connectivity_{name}.txt").write_text("\n".join(lines) + "\n")

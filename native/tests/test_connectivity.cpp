@@ -1,4 +1,4 @@
-// CONNECTIVITY (methods 0 and 1) on the payloads the Python writes (tests/data, made by
+// CONNECTIVITY (methods 0, 1 and 2) on the payloads the Python writes (tests/data, made by
 // make_connectivity_vectors.py): the faces exactly, and the refusals of docs/format.md.
 #include <gtest/gtest.h>
 
@@ -39,7 +39,12 @@ smsh_status status_of(const Buf &b, uint64_t n, uint64_t m) {
 
 const char *const NAMES[] = {"sphere",     "grid",        "two_spheres", "isolated",
                              "nonmanifold", "degenerate", "soup",        "shuffled",
-                             "empty",      "legacy_sphere", "legacy_soup", "legacy_degenerate"};
+                             "empty",      "legacy_sphere", "legacy_soup", "legacy_degenerate",
+                             "any_sphere_r0_e0", "any_sphere_r1_e4", "any_shuffled_r0_e2",
+                             "any_shuffled_r1_e1", "any_two_spheres_r1_e3", "any_grid_r0_e4",
+                             "any_nonmanifold_r0_e1", "any_nonmanifold_r1_e0",
+                             "any_degenerate_r0_e3", "any_soup_r1_e2", "any_soup_r0_e0",
+                             "any_isolated_r0_e0"};
 }  // namespace
 
 TEST(Connectivity, DecodesThePythonVectorsExactly) {
@@ -86,7 +91,8 @@ TEST(Connectivity, TrailingBytesAreRefused) {
 }
 
 TEST(Connectivity, EveryPrefixIsRefusedWithoutACrash) {
-    for (const char *name : {"grid", "degenerate", "legacy_degenerate"}) {
+    for (const char *name : {"grid", "degenerate", "legacy_degenerate", "any_grid_r0_e4",
+                             "any_nonmanifold_r1_e0"}) {
         Vector v = load(name);
         for (size_t k = 0; k < v.bytes.size(); ++k) {
             Buf b(v.bytes.begin(), v.bytes.begin() + long(k));
@@ -97,7 +103,8 @@ TEST(Connectivity, EveryPrefixIsRefusedWithoutACrash) {
 }
 
 TEST(Connectivity, BitFlipsNeverCrash) {
-    for (const char *name : {"grid", "nonmanifold", "legacy_soup"}) {
+    for (const char *name : {"grid", "nonmanifold", "legacy_soup", "any_grid_r0_e4",
+                             "any_nonmanifold_r0_e1", "any_degenerate_r0_e3"}) {
         Vector v = load(name);
         for (size_t i = 0; i < v.bytes.size(); ++i)
             for (int bit : {0, 3, 7}) {
