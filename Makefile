@@ -43,7 +43,7 @@ native-asan: $(STAMP)
 	cmake -S native -B native/build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSMSH_SANITIZE=ON
 	cmake --build native/build-asan -j $(NATIVE_JOBS)
 	native/build-asan/smsh_tests
-	SMSH_DECODE=native/build-asan/smsh-decode $(BIN)/python -m pytest -q tests/test_native.py
+	SMSH_DECODE=native/build-asan/smsh-decode $(BIN)/python -m pytest -q tests/test_native.py tests/test_native_connectivity.py
 
 clean:
 	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache native/build native/build-asan

@@ -13,9 +13,9 @@
 namespace {
 
 const char *kUsage =
-    "usage: smsh-decode --info [--pretty] IN.smsh\n"
+    "usage: smsh-decode --info [--pretty] IN.smsh | --faces OUT.txt|- IN.smsh\n"
     "\n"
-    "The native decoder of .smsh streams (in progress: only --info so far).\n"
+    "The native decoder of .smsh streams (in progress: --info and --faces so far).\n"
     "  --info     print the header, clusters, bit budget and decode cost as one line\n"
     "             of JSON (the same as `spectramesh info IN.smsh --json`)\n"
     "  --pretty   the same JSON indented (as `spectramesh info IN.smsh --pretty`)\n"
