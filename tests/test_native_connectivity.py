@@ -28,7 +28,7 @@ from spectramesh.codec.stream import ParsedStream
 from spectramesh.coding.connectivity import decode_connectivity, encode_connectivity
 from spectramesh.errors import FormatError, SpectrameshError
 from spectramesh.samples import synthetic
-from test_native import FIXTURES, NATIVE, RECIPES, pytestmark, streams  # noqa: F401
+from test_native import FIXTURES, FUZZ, NATIVE, RECIPES, pytestmark, streams  # noqa: F401
 
 
 def native_faces(data: bytes) -> tuple[str, np.ndarray | None]:
@@ -176,3 +176,13 @@ def test_bit_flips_of_the_payload_are_judged_alike(host):
             bad[i] ^= 1 << bit
             outcomes.add(_judge(host, bytes(bad), f"byte {i} bit {bit}"))
     assert "CorruptStreamError" in outcomes
+
+
+@pytest.mark.parametrize("path", FUZZ, ids=[p.name for p in FUZZ])
+def test_fuzz_files_give_the_same_faces_or_error(path):
+    data = path.read_bytes()
+    want, F = python_faces(data)
+    got, G = native_faces(data)
+    assert got == want
+    if want == "ok":
+        assert np.array_equal(F, G)
