@@ -24,8 +24,11 @@ endif()
 # Compiled once: into libsmsh.so (only the C API exported: a stable ABI, the C++ inside
 # hidden) and into the unit tests, which also test the internals.
 add_library(smsh_objects OBJECT
-  src/reader.cpp src/container.cpp src/entropy.cpp src/stream.cpp src/capi.cpp)
+  src/reader.cpp src/container.cpp src/entropy.cpp src/stream.cpp src/capi.cpp
+  src/motion.cpp src/keyframes.cpp)  # n-keys: MOTION, KEYFRAMES
 target_include_directories(smsh_objects PUBLIC include PRIVATE src)
+# n-keys: one IEEE operation at a time (no fused multiply-add): bit-exact with the Python
+set_source_files_properties(src/motion.cpp src/keyframes.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
                       CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 
@@ -42,7 +45,8 @@ if(SMSH_TESTS)
   enable_testing()
   add_executable(smsh_tests
     tests/test_primitives.cpp tests/test_container.cpp tests/test_entropy.cpp
-    tests/test_api.cpp)
+    tests/test_api.cpp
+    tests/test_keys.cpp)  # n-keys
   target_sources(smsh_tests PRIVATE $<TARGET_OBJECTS:smsh_objects>)
   target_include_directories(smsh_tests PRIVATE include src)
   target_link_libraries(smsh_tests PRIVATE GTest::gtest GTest::gtest_main)

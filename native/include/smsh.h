@@ -176,6 +176,17 @@ smsh_status smsh_ghost(const smsh_stream *stream, smsh_ghost_info *out);
 /* The frame that detail key-frame d reproduces, or -1. */
 int64_t smsh_ghost_detail_frame(const smsh_stream *stream, uint32_t d);
 
+/* ---------------------------------------------------- n-keys slice: the rigid motion */
+
+/* The rigid motion of every frame (docs/format.md "MOTION (tag 5)"; of the inner stream
+ * for a ghost stream): a frame's world positions are R_f x + t_f + origin of its aligned
+ * positions x. R gets frames x 9 doubles, row-major (R[9f + 3i + j] = (R_f)_ij, acting on
+ * column vectors), t frames x 3; either may be NULL; `frames` must be smsh_frames().
+ * Bit-identical to the Python decoder's. Decoded from the MOTION section at each call
+ * (6 or more bytes a frame): a defect is a stream status (TRUNCATED, CORRUPT,
+ * TRAILING_BYTES), the outputs then untouched. */
+smsh_status smsh_motion(const smsh_stream *stream, double *R, double *t, size_t frames);
+
 #if defined(__GNUC__)
 #pragma GCC visibility pop
 #endif

@@ -3,6 +3,7 @@
 #include <new>
 
 #include "internal.hpp"
+#include "keys.hpp"  // n-keys
 
 struct smsh_stream {
     std::vector<uint8_t> bytes;
@@ -301,6 +302,24 @@ smsh_status smsh_ghost(const smsh_stream *s, smsh_ghost_info *out) {
 int64_t smsh_ghost_detail_frame(const smsh_stream *s, uint32_t d) {
     if (!s || !s->ghost || d >= s->g.details.size()) return -1;
     return int64_t(s->g.details[d]);
+}
+
+// n-keys slice: the rigid motion
+smsh_status smsh_motion(const smsh_stream *s, double *R, double *t, size_t frames) {
+    if (!s) return set_error(SMSH_ERR_INVALID_ARGUMENT, "smsh_motion: stream is NULL");
+    if (frames != s->single.params.frames)
+        return set_error(SMSH_ERR_INVALID_ARGUMENT, "smsh_motion: frames must be the frame count " +
+                                                        std::to_string(s->single.params.frames));
+    return guarded([&] {
+        for (const smsh::Section &sec : s->single.container.sections) {
+            if (sec.tag != smsh::TAG_MOTION) continue;
+            smsh::Motion m = smsh::decode_motion(sec.payload, frames, sec.offset);
+            if (R) std::memcpy(R, m.R.data(), m.R.size() * sizeof(double));
+            if (t) std::memcpy(t, m.t.data(), m.t.size() * sizeof(double));
+            return;
+        }
+        smsh::fail(SMSH_ERR_INTERNAL, "smsh_motion: no MOTION section");
+    });
 }
 
 }  // extern "C"
