@@ -292,6 +292,14 @@ Traversal legacy_traversal(const std::vector<uint32_t> &faces, uint64_t n64) {
 
 // ------------------------------------------------------------------ decoding
 
+const Traversal &TraversalCache::get(int method, const std::vector<uint32_t> &faces, uint64_t n) {
+    if (!has[method]) {
+        t[method] = method ? greedy_traversal(faces, n) : legacy_traversal(faces, n);
+        has[method] = true;
+    }
+    return t[method];
+}
+
 namespace {
 // The rounded mean of v's terms over q (n + 1 rows of 3, row n zero), per coordinate:
 // floor((S + k div 2) / k), S wrapping modulo 2^64.
@@ -337,7 +345,8 @@ class Residuals : public BandSink {
 
 std::vector<double> decode_keyframes(Bytes payload, const std::vector<uint32_t> &faces,
                                      uint64_t n, int64_t n_keyframes, uint64_t offset,
-                                     const std::string &section, uint32_t *count_out) {
+                                     const std::string &section, uint32_t *count_out,
+                                     TraversalCache *cache) {
     check_faces(faces, n);
     Reader r(payload, section, offset);
     size_t at = r.pos();
@@ -369,7 +378,8 @@ std::vector<double> decode_keyframes(Bytes payload, const std::vector<uint32_t> 
     if (big + step * double(top) > kMaxAbsPosition)
         r.corrupt("grid origin and step put positions beyond 1e300", at);
     if (3 * n > MAX_COUNT) r.corrupt(std::to_string(n) + " vertices: more than one payload can hold");
-    Traversal tr = greedy ? greedy_traversal(faces, n) : legacy_traversal(faces, n);
+    TraversalCache local;
+    const Traversal &tr = (cache ? *cache : local).get(greedy ? 1 : 0, faces, n);
     const size_t N = 3 * size_t(n);
     std::vector<int64_t> q(N + 3, 0), prev(N + 3, 0), res(N, 0), base(N, 0);
     std::vector<double> out(size_t(J) * N);

@@ -34,14 +34,24 @@ struct Traversal {
 Traversal greedy_traversal(const std::vector<uint32_t> &faces, uint64_t n_vertices);  // method 1
 Traversal legacy_traversal(const std::vector<uint32_t> &faces, uint64_t n_vertices);  // method 0
 
+// The traversals of one mesh, computed on first use and kept (the greedy one is also
+// the prediction order of VERTEX_PCA clusters): pass the same cache for the same faces.
+struct TraversalCache {
+    bool has[2] = {false, false};
+    Traversal t[2];  // [0] method 0 (legacy), [1] method 1 (greedy)
+    const Traversal &get(int method, const std::vector<uint32_t> &faces, uint64_t n_vertices);
+};
+
 // The KEYFRAMES payload (or a ghost stream's detail key-frames blob: pass its section
 // name and offset) over the decoded faces: J x n_vertices x 3 positions, row-major.
 // n_keyframes: the count the stream must hold (< 0: any). *count_out (if not NULL) gets J.
-// Every byte must be used. Errors as the Python's decode_keyframes.
+// cache: the mesh's traversals (NULL: computed here). Every byte must be used. Errors
+// as the Python's decode_keyframes.
 std::vector<double> decode_keyframes(Bytes payload, const std::vector<uint32_t> &faces,
                                      uint64_t n_vertices, int64_t n_keyframes,
                                      uint64_t offset = 0,
                                      const std::string &section = "KEYFRAMES",
-                                     uint32_t *count_out = nullptr);
+                                     uint32_t *count_out = nullptr,
+                                     TraversalCache *cache = nullptr);
 
 }  // namespace smsh
