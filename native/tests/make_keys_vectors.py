@@ -12,11 +12,15 @@ repeated and non-manifold faces; method 0 (format 1.0, read only) from the fixtu
 v1_0_bend and from residuals made here along ``legacy_coding_order``. Rerun from the
 repository root only to add vectors:
 
-    PYTHONPATH=src .venv/bin/python native/tests/make_keys_vectors.py
+    PYTHONPATH=src .venv/bin/python native/tests/make_keys_vectors.py [--orders]
+
+(``--orders``: only ``keys_sphere.order`` and ``keys_odd.order``, the residual orders of
+both traversals.)
 """
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +31,7 @@ from spectramesh.codec.decoder import Decoder
 from spectramesh.coding import entropy
 from spectramesh.coding.keyframes import (
     decode_keyframes,
+    coding_order,
     legacy_coding_order,
     quantization_grid,
     quantize,
@@ -106,8 +111,21 @@ def outcome(data: bytes, F: np.ndarray, n: int) -> str:
     return "ok"
 
 
+def write_orders(name: str, F: np.ndarray, n: int) -> None:
+    """keys_NAME.order: the residual orders of method 1 and of method 0 (a line each)."""
+    lines = [" ".join(str(int(v)) for v in order(F, n).order)
+             for order in (coding_order, legacy_coding_order)]
+    (OUT / f"keys_{name}.order").write_text("\n".join(lines) + "\n")
+
+
 def main() -> None:
     OUT.mkdir(exist_ok=True)
+    V, F = synthetic.bumpy_sphere(2, seed=3)
+    write_orders("sphere", F.astype(np.int64), len(V))
+    okeys, oF = odd_mesh(np.random.default_rng(4))
+    write_orders("odd", oF, okeys.shape[1])
+    if sys.argv[1:] == ["--orders"]:
+        return
     rng = np.random.default_rng(4)
     V, F = synthetic.bumpy_sphere(2, seed=3)
     F = F.astype(np.int64)

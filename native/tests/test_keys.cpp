@@ -237,3 +237,19 @@ TEST(Motion, Refusals) {
     frame(over, 0, 0, 0, 0, 1 << 30, 0, 0);  // 2^30 * 1e300 = inf
     EXPECT_EQ(motion_error(over, 1), SMSH_ERR_CORRUPT);
 }
+
+TEST(Traversal, ResidualOrdersAreThePythons) {
+    for (auto [mesh, vec] : {std::pair<const char *, const char *>{"sphere", "sphere_auto"}, {"odd", "odd_auto"}}) {
+        KeyVector v = load(vec);
+        std::ifstream t(std::string(SMSH_TEST_DATA) + "/keys_" + mesh + ".order");
+        for (int method = 1; method >= 0; --method) {
+            std::string line;
+            std::getline(t, line);
+            std::istringstream in(line);
+            std::vector<uint32_t> want;
+            for (uint32_t x; in >> x;) want.push_back(x);
+            Traversal tr = method ? greedy_traversal(v.faces, v.n) : legacy_traversal(v.faces, v.n);
+            EXPECT_EQ(tr.order, want) << mesh << " method " << method;
+        }
+    }
+}
