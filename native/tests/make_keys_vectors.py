@@ -30,8 +30,8 @@ from spectramesh.bitstream.primitives import ByteWriter
 from spectramesh.codec.decoder import Decoder
 from spectramesh.coding import entropy
 from spectramesh.coding.keyframes import (
-    decode_keyframes,
     coding_order,
+    decode_keyframes,
     legacy_coding_order,
     quantization_grid,
     quantize,
