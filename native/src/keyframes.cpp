@@ -343,10 +343,10 @@ class Residuals : public BandSink {
 };
 }  // namespace
 
-std::vector<double> decode_keyframes(Bytes payload, const std::vector<uint32_t> &faces,
-                                     uint64_t n, int64_t n_keyframes, uint64_t offset,
-                                     const std::string &section, uint32_t *count_out,
-                                     TraversalCache *cache) {
+uint32_t decode_keyframes_each(Bytes payload, const std::vector<uint32_t> &faces, uint64_t n,
+                               int64_t n_keyframes, uint64_t offset, const std::string &section,
+                               TraversalCache *cache,
+                               const std::function<void(uint32_t, const double *)> &sink) {
     check_faces(faces, n);
     Reader r(payload, section, offset);
     size_t at = r.pos();
@@ -382,14 +382,14 @@ std::vector<double> decode_keyframes(Bytes payload, const std::vector<uint32_t> 
     const Traversal &tr = (cache ? *cache : local).get(greedy ? 1 : 0, faces, n);
     const size_t N = 3 * size_t(n);
     std::vector<int64_t> q(N + 3, 0), prev(N + 3, 0), res(N, 0), base(N, 0);
-    std::vector<double> out(size_t(J) * N);
+    std::vector<double> pos(N);
     for (uint64_t j = 0; j < J; ++j) {
         at = r.pos();
         unsigned mode = r.u8("key-frame mode");
         if (mode > 2 || (j == 0 && mode != 0))
             r.corrupt("key-frame " + std::to_string(j) + ": invalid mode " + std::to_string(mode), at);
-        Residuals sink(tr, res);
-        read_bands(r, {n, n, n}, sink);
+        Residuals residuals(tr, res);
+        read_bands(r, {n, n, n}, residuals);
         uint64_t biggest = 0;
         for (int64_t v : res) biggest = std::max(biggest, magnitude(v));
         if (n && biggest > 4 * uint64_t(top))
@@ -411,11 +411,23 @@ std::vector<double> decode_keyframes(Bytes payload, const std::vector<uint32_t> 
         for (size_t i = 0; i < N; ++i)
             if (q[i] < 0 || q[i] > top)
                 r.corrupt("key-frame " + std::to_string(j) + ": position outside the grid", at);
-        for (size_t i = 0; i < N; ++i) out[size_t(j) * N + i] = double(q[i]) * step + origin[i % 3];
+        for (size_t i = 0; i < N; ++i) pos[i] = double(q[i]) * step + origin[i % 3];
+        sink(uint32_t(j), pos.data());
         std::swap(q, prev);
     }
     r.expect_end("KEYFRAMES");
-    if (count_out) *count_out = uint32_t(J);
+    return uint32_t(J);
+}
+
+std::vector<double> decode_keyframes(Bytes payload, const std::vector<uint32_t> &faces,
+                                     uint64_t n, int64_t n_keyframes, uint64_t offset,
+                                     const std::string &section, uint32_t *count_out,
+                                     TraversalCache *cache) {
+    std::vector<double> out;
+    const size_t N = 3 * size_t(n);
+    uint32_t J = decode_keyframes_each(payload, faces, n, n_keyframes, offset, section, cache,
+                                       [&](uint32_t, const double *p) { out.insert(out.end(), p, p + N); });
+    if (count_out) *count_out = J;
     return out;
 }
 

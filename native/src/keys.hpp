@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -53,5 +54,14 @@ std::vector<double> decode_keyframes(Bytes payload, const std::vector<uint32_t> 
                                      const std::string &section = "KEYFRAMES",
                                      uint32_t *count_out = nullptr,
                                      TraversalCache *cache = nullptr);
+
+// The same, handing each key-frame to `sink` (j, its n_vertices x 3 positions) as soon
+// as it is rebuilt and checked, with O(n_vertices) memory: a decoder can check every
+// key-frame at open (the Python's error class) and keep only those it needs. A defect
+// found later still throws, after the sink saw the key-frames before it. Returns J.
+uint32_t decode_keyframes_each(Bytes payload, const std::vector<uint32_t> &faces,
+                               uint64_t n_vertices, int64_t n_keyframes, uint64_t offset,
+                               const std::string &section, TraversalCache *cache,
+                               const std::function<void(uint32_t, const double *)> &sink);
 
 }  // namespace smsh

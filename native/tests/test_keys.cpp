@@ -84,6 +84,37 @@ TEST_P(KeyVectors, DecodeBitForBit) {
                   v.bits);
 }
 
+TEST_P(KeyVectors, OneAtATime) {
+    KeyVector v = load(GetParam());
+    std::vector<double> all;
+    uint32_t seen = 0;
+    uint32_t J = decode_keyframes_each({v.payload.data(), v.payload.size()}, v.faces, v.n, -1, 0,
+                                       "KEYFRAMES", nullptr, [&](uint32_t j, const double *p) {
+                                           EXPECT_EQ(j, seen++);
+                                           all.insert(all.end(), p, p + 3 * v.n);
+                                       });
+    EXPECT_EQ(J, v.J);
+    EXPECT_EQ(bits_of(all), v.bits);
+}
+
+TEST_P(KeyVectors, OtherFacesAreSafe) {
+    // the payload over another mesh's faces (a damaged CONNECTIVITY would do this):
+    // stream errors or some positions, never a crash
+    KeyVector v = load(GetParam());
+    for (const char *other : {"odd_auto", "sphere_auto"}) {
+        KeyVector o = load(other);
+        for (uint64_t n : {o.n, o.n + 7}) {
+            KeyVector w = v;
+            w.faces = o.faces;
+            w.n = n;
+            std::string out = outcome(v.payload, w, nullptr);
+            EXPECT_TRUE(out == "ok" || out == "TruncatedStreamError" || out == "CorruptStreamError" ||
+                        out == "TrailingBytesError")
+                << out;
+        }
+    }
+}
+
 TEST_P(KeyVectors, AWrongCountIsCorrupt) {
     KeyVector v = load(GetParam());
     try {
