@@ -1,0 +1,142 @@
+"""Write the COEFFICIENTS test vectors of the native decoder (tests/data/coef_*).
+
+Each vector is a payload (``coef_NAME.bin``) beside a text file (``coef_NAME.txt``) of
+``field value value ...`` lines: what the decoder is given (the cluster's bands, steps,
+C_key, the block's shape, the mesh traversal) and what the Python decoder returns
+(``expect``, ``repr`` floats). Kinds: ``tracks`` (coding/coefficients.py
+decode_cluster_coefficients) and ``block`` (coding/trajectory.py decode_block). Rerun
+(from the repository root) only to add vectors:
+
+    PYTHONPATH=src .venv/bin/python native/tests/make_coef_vectors.py
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from spectramesh.coding.coefficients import (
+    Predictor,
+    decode_cluster_coefficients,
+    default_bands,
+    default_steps,
+    encode_cluster_coefficients,
+)
+from spectramesh.coding.keyframes import coding_order
+from spectramesh.coding.trajectory import (
+    BlockShape,
+    Layout,
+    SpatialCoder,
+    decode_block,
+    encode_block,
+)
+
+OUT = Path(__file__).resolve().parent / "data"
+
+
+def _line(name, values) -> str:
+    vals = np.asarray(values).ravel()
+    if vals.dtype.kind == "f":
+        return " ".join([name] + [repr(float(v)) for v in vals])
+    return " ".join([name] + [str(int(v)) for v in vals])
+
+
+def _write(name: str, payload: bytes, fields: dict) -> None:
+    (OUT / f"coef_{name}.bin").write_bytes(payload)
+    lines = [_line(k, v) for k, v in fields.items()]
+    (OUT / f"coef_{name}.txt").write_text("\n".join(lines) + "\n")
+    print(name, len(payload), "bytes")
+
+
+def _tracks(rng, n, K, predictors=None, *, scale=40.0, smooth=True):
+    bands = default_bands(K)
+    steps = default_steps(0.5, bands)
+    t = np.arange(n)[:, None, None]
+    if smooth:  # periodic, drifting tracks (every predictor has something to win)
+        C = scale * np.sin(0.4 * t + rng.uniform(0, 6, (1, K, 3))) / (1 + np.arange(K))[None, :, None]
+        C = C + 0.3 * t * rng.normal(size=(1, K, 3)) + rng.normal(0, 0.3, (n, K, 3))
+    else:
+        C = rng.normal(0, scale, (n, K, 3))
+    C_key = rng.normal(0, scale, (K, 3))
+    data, _ = encode_cluster_coefficients(C, C_key, steps, bands, predictors=predictors)
+    expect = decode_cluster_coefficients(data, C_key, steps, bands, n, K)
+    return data, {"kind": [0], "n": [n], "K": [K], "widths": np.diff(bands), "steps": steps,
+                  "ckey": C_key, "expect": expect}
+
+
+def _grid(w: int, h: int):
+    F = []
+    for y in range(h - 1):
+        for x in range(w - 1):
+            a = y * w + x
+            F += [[a, a + 1, a + w], [a + 1, a + w + 1, a + w]]
+    return np.array(F, dtype=np.int64)
+
+
+def _block(rng, shape: BlockShape, layout, rank, step, weight_steps, Z):
+    enc = encode_block(Z, shape, rank=rank, step=step, weight_steps=weight_steps, layout=layout)
+    expect = decode_block(enc.data, shape, weight_steps)
+    f = {"kind": [1], "units": [shape.units], "frames": [shape.frames],
+         "mesh": [int(shape.spatial == SpatialCoder.MESH)], "mean": [int(shape.mean)],
+         "wsteps": np.asarray(weight_steps, dtype=np.float64)}
+    if shape.spatial == SpatialCoder.BANDS:
+        f["bands"] = np.asarray(shape.bands)
+    else:
+        tr = shape.traversal
+        f["wave_ptr"] = np.cumsum([0] + [len(w) for w in tr.waves])
+        f["order"] = tr.order
+        f["indptr"] = tr.indptr
+        f["terms"] = tr.terms
+    f["expect"] = expect
+    return enc.data, f
+
+
+def main() -> None:
+    OUT.mkdir(exist_ok=True)
+    rng = np.random.default_rng(2107)
+    for p in Predictor:
+        data, f = _tracks(rng, 11, 24, [p])
+        _write(f"tracks_{p.name.lower()}", data, f)
+    data, f = _tracks(rng, 30, 40)
+    _write("tracks_mixed", data, f)
+    data, f = _tracks(rng, 0, 9)
+    _write("tracks_empty", data, f)
+    data, f = _tracks(rng, 7, 5, [Predictor.LPC_TRACK], smooth=False, scale=1e6)
+    _write("tracks_large", data, f)
+
+    # SPECTRAL_PCA: units = basis functions in the cluster's bands, Z = C - C_key
+    K, n = 24, 13
+    bands = default_bands(K)
+    steps = default_steps(0.05, bands)
+    t = np.arange(n)
+    Z = np.sin(0.3 * t[None, None, :] + rng.uniform(0, 6, (K, 3, 1))) * \
+        (4.0 / (1 + np.arange(K)))[:, None, None] + rng.normal(0, 0.01, (K, 3, n))
+    shape = BlockShape(K, n, SpatialCoder.BANDS, bands=bands)
+    for layout in Layout:
+        data, f = _block(rng, shape, layout, 6, 0.02, steps, Z)
+        _write(f"spectral_{layout.name.lower()}", data, f)
+
+    # VERTEX_PCA: units = vertices of a grid, MESH coder, mean coded
+    w, h = 6, 5
+    V = w * h
+    tr = coding_order(_grid(w, h), V)
+    xy = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).reshape(V, 2).astype(float)
+    n = 9
+    t = np.arange(n)
+    Z = np.zeros((V, 3, n))
+    Z[:, 0] = xy[:, :1] + 0.2 * t
+    Z[:, 1] = xy[:, 1:] * (1 + 0.05 * np.sin(t))
+    Z[:, 2] = 0.3 * np.sin(0.7 * xy[:, :1] + 0.5 * t) + 0.1 * np.cos(xy[:, 1:] - t)
+    Z[V // 2:, 2] += 0.8 * np.sin(t)  # one part moving on its own
+    shape = BlockShape(V, n, SpatialCoder.MESH, traversal=tr, mean=True)
+    for layout in Layout:
+        data, f = _block(rng, shape, layout, 5, 0.01, [0.01], Z)
+        model = data[1 + 1 + 8 + 5 * 4 + 5]
+        _write(f"vertex_{layout.name.lower()}_{'context' if model else 'plain'}", data, f)
+    data, f = _block(rng, shape, Layout.TRAJECTORY, 1, 0.01, [0.01], Z)
+    _write("vertex_rank1", data, f)
+
+
+if __name__ == "__main__":
+    main()
