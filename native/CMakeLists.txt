@@ -28,6 +28,7 @@ add_library(smsh_objects OBJECT
 target_include_directories(smsh_objects PUBLIC include PRIVATE src)
 set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
                       CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+target_sources(smsh_objects PRIVATE src/coefficients.cpp)  # COEFFICIENTS (n-coef)
 
 add_library(smsh SHARED $<TARGET_OBJECTS:smsh_objects>)
 target_include_directories(smsh PUBLIC include)
@@ -44,6 +45,7 @@ if(SMSH_TESTS)
     tests/test_primitives.cpp tests/test_container.cpp tests/test_entropy.cpp
     tests/test_api.cpp)
   target_sources(smsh_tests PRIVATE $<TARGET_OBJECTS:smsh_objects>)
+  target_sources(smsh_tests PRIVATE tests/test_coefficients.cpp)  # COEFFICIENTS (n-coef)
   target_include_directories(smsh_tests PRIVATE include src)
   target_link_libraries(smsh_tests PRIVATE GTest::gtest GTest::gtest_main)
   target_compile_definitions(smsh_tests PRIVATE

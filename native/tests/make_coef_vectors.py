@@ -31,6 +31,12 @@ from spectramesh.coding.trajectory import (
     decode_block,
     encode_block,
 )
+from spectramesh.errors import (
+    CorruptStreamError,
+    TrailingBytesError,
+    TruncatedStreamError,
+    UsageError,
+)
 
 OUT = Path(__file__).resolve().parent / "data"
 
@@ -42,7 +48,37 @@ def _line(name, values) -> str:
     return " ".join([name] + [str(int(v)) for v in vals])
 
 
-def _write(name: str, payload: bytes, fields: dict) -> None:
+#: smsh_status of each error class (native/include/smsh.h); 0: decodes.
+_STATUS = [(TruncatedStreamError, 1), (CorruptStreamError, 5), (TrailingBytesError, 6),
+           (UsageError, 8)]
+
+
+def _status(decode, data: bytes) -> int:
+    try:
+        decode(data)
+    except Exception as exc:  # noqa: BLE001 - classified below; anything else is a bug
+        for cls, code in _STATUS:
+            if isinstance(exc, cls):
+                return code
+        raise
+    return 0
+
+
+def _damage(decode, payload: bytes) -> dict:
+    """The Python's error class of every prefix, and of bit flips: every bit of the
+    first 64 bytes, then one bit (rotating) of every later byte."""
+    prefix = [_status(decode, payload[:i]) for i in range(len(payload))]
+    flips = []
+    for i in range(len(payload)):
+        for bit in range(8) if i < 64 else [i % 8]:
+            b = bytearray(payload)
+            b[i] ^= 1 << bit
+            flips += [i, bit, _status(decode, bytes(b))]
+    return {"prefix": prefix, "flips": flips}
+
+
+def _write(name: str, payload: bytes, fields: dict, decode) -> None:
+    fields = {**fields, **_damage(decode, payload)}
     (OUT / f"coef_{name}.bin").write_bytes(payload)
     lines = [_line(k, v) for k, v in fields.items()]
     (OUT / f"coef_{name}.txt").write_text("\n".join(lines) + "\n")
@@ -54,14 +90,18 @@ def _tracks(rng, n, K, predictors=None, *, scale=40.0, smooth=True):
     steps = default_steps(0.5, bands)
     t = np.arange(n)[:, None, None]
     if smooth:  # periodic, drifting tracks (every predictor has something to win)
-        C = scale * np.sin(0.4 * t + rng.uniform(0, 6, (1, K, 3))) / (1 + np.arange(K))[None, :, None]
+        C = scale * np.sin(0.4 * t + rng.uniform(0, 6, (1, K, 3)))
+        C = C / (1 + np.arange(K))[None, :, None]
         C = C + 0.3 * t * rng.normal(size=(1, K, 3)) + rng.normal(0, 0.3, (n, K, 3))
     else:
         C = rng.normal(0, scale, (n, K, 3))
     C_key = rng.normal(0, scale, (K, 3))
     data, _ = encode_cluster_coefficients(C, C_key, steps, bands, predictors=predictors)
-    expect = decode_cluster_coefficients(data, C_key, steps, bands, n, K)
-    return data, {"kind": [0], "n": [n], "K": [K], "widths": np.diff(bands), "steps": steps,
+    def decode(d):
+        return decode_cluster_coefficients(d, C_key, steps, bands, n, K)
+
+    expect = decode(data)
+    return data, decode, {"kind": [0], "n": [n], "K": [K], "widths": np.diff(bands), "steps": steps,
                   "ckey": C_key, "expect": expect}
 
 
@@ -76,7 +116,10 @@ def _grid(w: int, h: int):
 
 def _block(rng, shape: BlockShape, layout, rank, step, weight_steps, Z):
     enc = encode_block(Z, shape, rank=rank, step=step, weight_steps=weight_steps, layout=layout)
-    expect = decode_block(enc.data, shape, weight_steps)
+    def decode(d):
+        return decode_block(d, shape, weight_steps)
+
+    expect = decode(enc.data)
     f = {"kind": [1], "units": [shape.units], "frames": [shape.frames],
          "mesh": [int(shape.spatial == SpatialCoder.MESH)], "mean": [int(shape.mean)],
          "wsteps": np.asarray(weight_steps, dtype=np.float64)}
@@ -89,21 +132,21 @@ def _block(rng, shape: BlockShape, layout, rank, step, weight_steps, Z):
         f["indptr"] = tr.indptr
         f["terms"] = tr.terms
     f["expect"] = expect
-    return enc.data, f
+    return enc.data, decode, f
 
 
 def main() -> None:
     OUT.mkdir(exist_ok=True)
     rng = np.random.default_rng(2107)
     for p in Predictor:
-        data, f = _tracks(rng, 11, 24, [p])
-        _write(f"tracks_{p.name.lower()}", data, f)
-    data, f = _tracks(rng, 30, 40)
-    _write("tracks_mixed", data, f)
-    data, f = _tracks(rng, 0, 9)
-    _write("tracks_empty", data, f)
-    data, f = _tracks(rng, 7, 5, [Predictor.LPC_TRACK], smooth=False, scale=1e6)
-    _write("tracks_large", data, f)
+        data, dec, f = _tracks(rng, 11, 24, [p])
+        _write(f"tracks_{p.name.lower()}", data, f, dec)
+    data, dec, f = _tracks(rng, 30, 40)
+    _write("tracks_mixed", data, f, dec)
+    data, dec, f = _tracks(rng, 0, 9)
+    _write("tracks_empty", data, f, dec)
+    data, dec, f = _tracks(rng, 7, 5, [Predictor.LPC_TRACK], smooth=False, scale=1e6)
+    _write("tracks_large", data, f, dec)
 
     # SPECTRAL_PCA: units = basis functions in the cluster's bands, Z = C - C_key
     K, n = 24, 13
@@ -114,8 +157,8 @@ def main() -> None:
         (4.0 / (1 + np.arange(K)))[:, None, None] + rng.normal(0, 0.01, (K, 3, n))
     shape = BlockShape(K, n, SpatialCoder.BANDS, bands=bands)
     for layout in Layout:
-        data, f = _block(rng, shape, layout, 6, 0.02, steps, Z)
-        _write(f"spectral_{layout.name.lower()}", data, f)
+        data, dec, f = _block(rng, shape, layout, 6, 0.02, steps, Z)
+        _write(f"spectral_{layout.name.lower()}", data, f, dec)
 
     # VERTEX_PCA: units = vertices of a grid, MESH coder, mean coded
     w, h = 6, 5
@@ -131,11 +174,26 @@ def main() -> None:
     Z[V // 2:, 2] += 0.8 * np.sin(t)  # one part moving on its own
     shape = BlockShape(V, n, SpatialCoder.MESH, traversal=tr, mean=True)
     for layout in Layout:
-        data, f = _block(rng, shape, layout, 5, 0.01, [0.01], Z)
+        data, dec, f = _block(rng, shape, layout, 5, 0.01, [0.01], Z)
         model = data[1 + 1 + 8 + 5 * 4 + 5]
-        _write(f"vertex_{layout.name.lower()}_{'context' if model else 'plain'}", data, f)
-    data, f = _block(rng, shape, Layout.TRAJECTORY, 1, 0.01, [0.01], Z)
-    _write("vertex_rank1", data, f)
+        _write(f"vertex_{layout.name.lower()}_{'context' if model else 'plain'}", data, f, dec)
+    data, dec, f = _block(rng, shape, Layout.TRAJECTORY, 1, 0.01, [0.01], Z)
+    _write("vertex_rank1", data, f, dec)
+
+    # half the mesh moving on its own: the CONTEXT weight model pays
+    w, h, n, r = 12, 10, 16, 10
+    V = w * h
+    shape = BlockShape(V, n, SpatialCoder.MESH, traversal=coding_order(_grid(w, h), V), mean=True)
+    for layout in Layout:
+        for seed in range(20):
+            g = np.random.default_rng(seed)
+            A = g.normal(0, 1, (V, r))
+            A[V // 2:] *= 0.01
+            Z = (A @ g.normal(0, 1, (r, 3 * n))).reshape(V, 3, n)
+            data, dec, f = _block(g, shape, layout, r, 0.05, [0.05], Z)
+            if data[1 + 1 + 8 + 5 * r] == 1:
+                _write(f"vertex_{layout.name.lower()}_context", data, f, dec)
+                break
 
 
 if __name__ == "__main__":
