@@ -16,6 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from spectramesh.codec import encode
+from spectramesh.codec.coders import ClusterState
+from spectramesh.codec.decoder import Decoder
+from spectramesh.codec.params import ClusterTool
 from spectramesh.coding.coefficients import (
     Predictor,
     decode_cluster_coefficients,
@@ -37,6 +41,7 @@ from spectramesh.errors import (
     TruncatedStreamError,
     UsageError,
 )
+from spectramesh.samples import synthetic
 
 OUT = Path(__file__).resolve().parent / "data"
 
@@ -135,6 +140,62 @@ def _block(rng, shape: BlockShape, layout, rank, step, weight_steps, Z):
     return enc.data, decode, f
 
 
+def _traversal_fields(tr) -> dict:
+    return {"wave_ptr": np.cumsum([0] + [len(w) for w in tr.waves]), "order": tr.order,
+            "indptr": tr.indptr, "terms": tr.terms}
+
+
+def _cluster(data: bytes, j: int):
+    """Cluster j of an encoded stream as the Python decoder sees it: ClusterState's
+    inputs (C_key from its basis) and what it holds (``C``, or ``Y`` for VERTEX_PCA)."""
+    dec = Decoder(data)
+    task = dec.cluster_task(j)
+    state = ClusterState(*task)
+    _, key, _, info, payload, _, _, _ = task
+    f = {"kind": [2], "tool": [int(info.tool)], "frames": [info.frames.size],
+         "key_frame": [int(info.key_frame)], "k": [int(info.k)], "widths": np.diff(info.bands),
+         "steps": np.asarray(info.steps, dtype=np.float64)}
+    coded = info.coded_frames.size
+    if info.tool == ClusterTool.VERTEX_PCA:
+        f.update(_traversal_fields(key))
+        f["expect"] = state.Y
+        shape = BlockShape(int(info.k), max(1, coded), SpatialCoder.MESH, traversal=key,
+                           mean=True)
+
+        def decode(d):
+            return decode_block(d, shape, info.steps)
+    else:
+        C_key = state.basis.project(key)
+        f["ckey"] = C_key
+        f["expect"] = state.C
+        if info.tool == ClusterTool.SPECTRAL_PCA:
+            shape = BlockShape(int(info.k), coded, SpatialCoder.BANDS, bands=info.bands)
+
+            def decode(d):
+                return decode_block(d, shape, info.steps)
+        else:
+            def decode(d):
+                return decode_cluster_coefficients(d, C_key, info.steps, info.bands, coded,
+                                                   int(info.k))
+    return payload, decode, f
+
+
+def _frozen():
+    """tests/test_native.py's animation of the frozen fixtures (162 vertices, 10 frames)."""
+    V, F = synthetic.bumpy_sphere(2, seed=3)
+    return synthetic.bend_animation(V, F, frames=10, seed=3)
+
+
+#: Streams of tests/test_native.py's recipes, and the cluster taken from each.
+STREAMS = {
+    "predictive": ({"clusters": 2, "bases": 40}, 1),
+    "spectral_pca": ({"tool": "spectral", "clusters": 2, "bases": 40}, 0),
+    "spectral_pca_shape": ({"tool": "spectral", "clusters": 2, "bases": 40, "rank": 4,
+                            "layout": "shape"}, 1),
+    "vertex_pca": ({"tool": "vertex"}, 0),
+}
+
+
 def main() -> None:
     OUT.mkdir(exist_ok=True)
     rng = np.random.default_rng(2107)
@@ -194,6 +255,11 @@ def main() -> None:
             if data[1 + 1 + 8 + 5 * r] == 1:
                 _write(f"vertex_{layout.name.lower()}_context", data, f, dec)
                 break
+
+    anim = _frozen()
+    for name, (opts, j) in STREAMS.items():
+        data, dec, f = _cluster(encode(anim, workers=1, **opts), j)
+        _write(f"stream_{name}", data, f, dec)
 
 
 if __name__ == "__main__":

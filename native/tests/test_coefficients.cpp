@@ -58,7 +58,25 @@ struct Decoder {
     std::vector<uint64_t> widths;
     std::vector<double> steps, ckey, wsteps;
 
+    Cluster cluster;
+
     explicit Decoder(const std::string &name) : v(load(name)) {
+        if (v.u("kind") == 2) {
+            cluster.tool = int(v.u("tool"));
+            cluster.frames = uint32_t(v.u("frames"));
+            cluster.key_frame = v.i("key_frame").at(0);
+            cluster.k = v.u("k");
+            for (int64_t w : v.i("widths")) cluster.widths.push_back(uint64_t(w));
+            cluster.steps = v.d("steps");
+            if (v.has("ckey")) ckey = v.d("ckey");
+            if (v.has("order")) {
+                tr.wave_ptr = v.i("wave_ptr");
+                tr.order = v.i("order");
+                tr.indptr = v.i("indptr");
+                tr.terms = v.i("terms");
+            }
+            return;
+        }
         if (v.u("kind") == 0) {
             for (int64_t w : v.i("widths")) widths.push_back(uint64_t(w));
             steps = v.d("steps");
@@ -84,6 +102,10 @@ struct Decoder {
 
     std::vector<double> operator()(const Buf &b) const {
         Bytes bytes{b.data(), b.size()};
+        if (v.u("kind") == 2)
+            return decode_cluster_coefficients(cluster, 1, bytes, 100, ckey.empty() ? nullptr : ckey.data(),
+                                               tr.order.empty() ? nullptr : &tr)
+                .values;
         if (v.u("kind") == 0) return decode_coefficient_tracks(bytes, 100, ckey.data(), v.u("n"), widths, steps);
         return decode_trajectory_block(bytes, 100, shape, wsteps);
     }
@@ -101,7 +123,9 @@ const char *const kVectors[] = {
     "tracks_none", "tracks_key", "tracks_previous", "tracks_linear", "tracks_lpc_band",
     "tracks_lpc_track", "tracks_reference", "tracks_mixed", "tracks_empty", "tracks_large",
     "spectral_trajectory", "spectral_shape", "vertex_trajectory_plain", "vertex_shape_plain",
-    "vertex_rank1", "vertex_shape_context"};
+    "vertex_rank1", "vertex_shape_context",
+    // clusters of tests/test_native.py's recipes, as ClusterState holds them
+    "stream_predictive", "stream_spectral_pca", "stream_spectral_pca_shape", "stream_vertex_pca"};
 
 class CoefVectors : public ::testing::TestWithParam<const char *> {};
 
@@ -112,7 +136,7 @@ TEST_P(CoefVectors, DecodesAsPython) {
     ASSERT_FALSE(dec.v.bytes.empty());
     std::vector<double> got = dec(dec.v.bytes), want = dec.v.d("expect");
     ASSERT_EQ(got.size(), want.size());
-    if (dec.v.u("kind") == 0) {
+    if (dec.v.u("kind") == 0 || (dec.v.u("kind") == 2 && dec.v.u("tool") == SMSH_TOOL_PREDICTIVE)) {
         EXPECT_EQ(got, want);  // integers times the steps: bit-exact
     } else {
         double scale = 1;
