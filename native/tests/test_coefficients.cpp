@@ -227,6 +227,14 @@ TEST(CoefficientTracks, RefusesWhatTheSpecRefuses) {
     b = {1, 6};
     append(b, constant_bands({0, 0}));
     EXPECT_EQ(status(b, 2, ckey), SMSH_OK);
+    // -2^63 (a valid escape) passes the magnitude checks and wraps, as in the Python:
+    // PREVIOUS gives Y = -2^63, then -2^63 + -2^63 = 0
+    b = {1, 2};
+    append(b, constant_bands({INT64_MIN}));
+    ASSERT_EQ(status(b, 2, ckey), SMSH_OK);
+    c = decode_coefficient_tracks({b.data(), b.size()}, 0, ckey, 2, widths, steps);
+    EXPECT_EQ(c[1], double(INT64_MIN + 4) * 0.5);
+    EXPECT_EQ(c[6 + 1], 4 * 0.5);
     // trailing bytes; a key-frame that cannot be quantised
     b = ok;
     b.push_back(0);
