@@ -191,32 +191,22 @@ std::vector<uint64_t> component_groups(uint64_t r) {
     return b;
 }
 
-// The traversal's rebuild of q (n, d) from residuals in vertex order (n, d).
+// The traversal's rebuild of q (n, d) from residuals in vertex order (n, d), vertex by
+// vertex in coding order (every term is on vertices coded before).
 std::vector<int64_t> mesh_rebuild(const MeshTraversal &tr, const std::vector<int64_t> &res, uint64_t d) {
     const uint64_t n = tr.size();
     std::vector<int64_t> qx((n + 1) * d, 0), S(d);
-    for (size_t w = 0; w + 1 < tr.wave_ptr.size(); ++w) {
-        // means of the wave from the earlier waves, then the wave's values
-        const int64_t lo = tr.wave_ptr[w], hi = tr.wave_ptr[w + 1];
-        std::vector<int64_t> mean(uint64_t(hi - lo) * d);
-        for (int64_t i = lo; i < hi; ++i) {
-            const int64_t v = tr.order[size_t(i)];
-            const int64_t t0 = tr.indptr[size_t(v)], t1 = tr.indptr[size_t(v) + 1];
-            const int64_t k = t1 - t0;
-            std::fill(S.begin(), S.end(), 0);
-            for (int64_t t = t0; t < t1; ++t) {
-                const int64_t *abc = tr.terms.data() + 3 * t;
-                for (uint64_t e = 0; e < d; ++e)
-                    S[e] = add(S[e], sub(add(qx[uint64_t(abc[0]) * d + e], qx[uint64_t(abc[1]) * d + e]),
-                                         qx[uint64_t(abc[2]) * d + e]));
-            }
+    for (uint32_t v : tr.order) {
+        const uint64_t t0 = tr.indptr[v], t1 = tr.indptr[v + 1];
+        const int64_t k = int64_t(t1 - t0);
+        std::fill(S.begin(), S.end(), 0);
+        for (uint64_t t = t0; t < t1; ++t) {
+            const uint32_t *abc = tr.terms.data() + 3 * t;
             for (uint64_t e = 0; e < d; ++e)
-                mean[uint64_t(i - lo) * d + e] = k > 0 ? floor_div(add(S[e], k / 2), k) : 0;
+                S[e] = add(S[e], sub(add(qx[abc[0] * d + e], qx[abc[1] * d + e]), qx[abc[2] * d + e]));
         }
-        for (int64_t i = lo; i < hi; ++i) {
-            const uint64_t v = uint64_t(tr.order[size_t(i)]);
-            for (uint64_t e = 0; e < d; ++e) qx[v * d + e] = add(res[v * d + e], mean[uint64_t(i - lo) * d + e]);
-        }
+        for (uint64_t e = 0; e < d; ++e)
+            qx[v * d + e] = add(res[v * d + e], k > 0 ? floor_div(add(S[e], k / 2), k) : 0);
     }
     qx.resize(n * d);
     return qx;

@@ -19,12 +19,14 @@ std::vector<double> decode_coefficient_tracks(Bytes payload, uint64_t offset, co
                                               uint64_t n, const std::vector<uint64_t> &widths,
                                               const std::vector<double> &steps);
 
-// The key-frame coder's traversal (docs/format.md "KEYFRAMES"): vertices in coding order,
-// grouped in waves (wave w is order[wave_ptr[w] .. wave_ptr[w+1]-1]); the terms
-// (a, b, c) of vertex v are terms[3 i .. 3 i + 2] for i in indptr[v] .. indptr[v+1]-1,
-// indices 0 .. n (n: the virtual vertex at the origin).
+// The key-frame coder's traversal (docs/format.md "KEYFRAMES"; the same fields as the
+// KEYFRAMES decoder's Traversal): vertices in coding order; the terms (a, b, c) of vertex
+// v are terms[3 i .. 3 i + 2] for i in indptr[v] .. indptr[v+1]-1, indices 0 .. n (n: the
+// virtual vertex at the origin), each term on vertices earlier in the order.
 struct MeshTraversal {
-    std::vector<int64_t> wave_ptr, order, indptr, terms;
+    std::vector<uint32_t> order;
+    std::vector<uint64_t> indptr;
+    std::vector<uint32_t> terms;
     uint64_t size() const { return indptr.empty() ? 0 : indptr.size() - 1; }
 };
 

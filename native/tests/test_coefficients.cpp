@@ -70,10 +70,9 @@ struct Decoder {
             cluster.steps = v.d("steps");
             if (v.has("ckey")) ckey = v.d("ckey");
             if (v.has("order")) {
-                tr.wave_ptr = v.i("wave_ptr");
-                tr.order = v.i("order");
-                tr.indptr = v.i("indptr");
-                tr.terms = v.i("terms");
+                for (int64_t x : v.i("order")) tr.order.push_back(uint32_t(x));
+                for (int64_t x : v.i("indptr")) tr.indptr.push_back(uint64_t(x));
+                for (int64_t x : v.i("terms")) tr.terms.push_back(uint32_t(x));
             }
             return;
         }
@@ -89,10 +88,9 @@ struct Decoder {
         shape.mean = v.u("mean") != 0;
         wsteps = v.d("wsteps");
         if (shape.mesh) {
-            tr.wave_ptr = v.i("wave_ptr");
-            tr.order = v.i("order");
-            tr.indptr = v.i("indptr");
-            tr.terms = v.i("terms");
+            for (int64_t x : v.i("order")) tr.order.push_back(uint32_t(x));
+            for (int64_t x : v.i("indptr")) tr.indptr.push_back(uint64_t(x));
+            for (int64_t x : v.i("terms")) tr.terms.push_back(uint32_t(x));
             shape.traversal = &tr;
         } else {
             for (int64_t b : v.i("bands")) shape.bands.push_back(uint64_t(b));
