@@ -297,3 +297,27 @@ TEST(ClusterCoefficients, PerTool) {
             for (uint64_t d = 0; d < 3; ++d)
                 ASSERT_NEAR(got.values[(t * V + v) * 3 + d], Z[(v * 3 + d) * nv + t], 1e-12);
 }
+
+// Safety on any bytes: every bit of each payload flipped (of its first 512 bytes), and random payloads behind
+// each vector's first bytes, decode or raise an Error (never crash, under ASan too).
+TEST_P(CoefVectors, AnyDamageRaisesOnlyErrors) {
+    Decoder dec(GetParam());
+    const Buf &p = dec.v.bytes;
+    for (size_t i = 0; i < p.size(); ++i)
+        for (int bit = 0; bit < 8; ++bit) {
+            if (i >= 512 && bit != int(i % 8)) continue;  // past 512 bytes, a bit per byte
+            Buf b = p;
+            b[i] ^= uint8_t(1u << bit);
+            (void)dec.status(b);
+        }
+    uint64_t x = 0x9E3779B97F4A7C15ull;
+    for (int trial = 0; trial < 300; ++trial) {
+        Buf b(p.begin(), p.begin() + long(std::min<size_t>(p.size(), size_t(trial % 24))));
+        size_t extra = size_t(trial * 7 % 97);
+        for (size_t i = 0; i < extra; ++i) {
+            x ^= x << 13, x ^= x >> 7, x ^= x << 17;
+            b.push_back(uint8_t(x));
+        }
+        (void)dec.status(b);
+    }
+}
