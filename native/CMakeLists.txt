@@ -25,10 +25,14 @@ endif()
 # hidden) and into the unit tests, which also test the internals.
 add_library(smsh_objects OBJECT
   src/reader.cpp src/container.cpp src/entropy.cpp src/stream.cpp src/capi.cpp
-  src/connectivity.cpp)
+  src/connectivity.cpp  # n-conn: CONNECTIVITY
+  src/motion.cpp src/keyframes.cpp)  # n-keys: MOTION, KEYFRAMES
 target_include_directories(smsh_objects PUBLIC include PRIVATE src)
+# n-keys: one IEEE operation at a time (no fused multiply-add): bit-exact with the Python
+set_source_files_properties(src/motion.cpp src/keyframes.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
                       CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+target_sources(smsh_objects PRIVATE src/coefficients.cpp)  # COEFFICIENTS (n-coef)
 
 add_library(smsh SHARED $<TARGET_OBJECTS:smsh_objects>)
 target_include_directories(smsh PUBLIC include)
@@ -44,8 +48,10 @@ if(SMSH_TESTS)
   add_executable(smsh_tests
     tests/test_primitives.cpp tests/test_container.cpp tests/test_entropy.cpp
     tests/test_api.cpp
-    tests/test_connectivity.cpp)
+    tests/test_connectivity.cpp  # n-conn
+    tests/test_keys.cpp)  # n-keys
   target_sources(smsh_tests PRIVATE $<TARGET_OBJECTS:smsh_objects>)
+  target_sources(smsh_tests PRIVATE tests/test_coefficients.cpp)  # COEFFICIENTS (n-coef)
   target_include_directories(smsh_tests PRIVATE include src)
   target_link_libraries(smsh_tests PRIVATE GTest::gtest GTest::gtest_main)
   target_compile_definitions(smsh_tests PRIVATE

@@ -189,6 +189,17 @@ smsh_status smsh_read_faces(const smsh_stream *stream, int32_t *out, size_t n_fa
 smsh_status smsh_decode_connectivity(const void *payload, size_t size, uint32_t n_vertices,
                                      uint32_t n_faces, int32_t *out);
 
+/* ---------------------------------------------------- n-keys slice: the rigid motion */
+
+/* The rigid motion of every frame (docs/format.md "MOTION (tag 5)"; of the inner stream
+ * for a ghost stream): a frame's world positions are R_f x + t_f + origin of its aligned
+ * positions x. R gets frames x 9 doubles, row-major (R[9f + 3i + j] = (R_f)_ij, acting on
+ * column vectors), t frames x 3; either may be NULL; `frames` must be smsh_frames().
+ * Bit-identical to the Python decoder's. Decoded from the MOTION section at each call
+ * (6 or more bytes a frame): a defect is a stream status (TRUNCATED, CORRUPT,
+ * TRAILING_BYTES), the outputs then untouched. */
+smsh_status smsh_motion(const smsh_stream *stream, double *R, double *t, size_t frames);
+
 #if defined(__GNUC__)
 #pragma GCC visibility pop
 #endif

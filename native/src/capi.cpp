@@ -4,6 +4,7 @@
 
 #include "internal.hpp"
 #include "connectivity.hpp"  // slice: CONNECTIVITY (n-conn)
+#include "keys.hpp"  // n-keys
 
 struct smsh_stream {
     std::vector<uint8_t> bytes;
@@ -332,6 +333,24 @@ smsh_status smsh_decode_connectivity(const void *payload, size_t size, uint32_t 
         smsh::Bytes b{static_cast<const uint8_t *>(payload), size};
         std::vector<int32_t> F = smsh::decode_connectivity(b, n_vertices, n_faces);
         if (!F.empty()) std::memcpy(out, F.data(), F.size() * sizeof(int32_t));
+    });
+}
+
+// n-keys slice: the rigid motion
+smsh_status smsh_motion(const smsh_stream *s, double *R, double *t, size_t frames) {
+    if (!s) return set_error(SMSH_ERR_INVALID_ARGUMENT, "smsh_motion: stream is NULL");
+    if (frames != s->single.params.frames)
+        return set_error(SMSH_ERR_INVALID_ARGUMENT, "smsh_motion: frames must be the frame count " +
+                                                        std::to_string(s->single.params.frames));
+    return guarded([&] {
+        for (const smsh::Section &sec : s->single.container.sections) {
+            if (sec.tag != smsh::TAG_MOTION) continue;
+            smsh::Motion m = smsh::decode_motion(sec.payload, frames, sec.offset);
+            if (R) std::memcpy(R, m.R.data(), m.R.size() * sizeof(double));
+            if (t) std::memcpy(t, m.t.data(), m.t.size() * sizeof(double));
+            return;
+        }
+        smsh::fail(SMSH_ERR_INTERNAL, "smsh_motion: no MOTION section");
     });
 }
 
