@@ -52,6 +52,7 @@ if(SMSH_TESTS)
     tests/test_keys.cpp)  # n-keys
   target_sources(smsh_tests PRIVATE $<TARGET_OBJECTS:smsh_objects>)
   target_sources(smsh_tests PRIVATE tests/test_coefficients.cpp)  # COEFFICIENTS (n-coef)
+  target_sources(smsh_tests PRIVATE tests/test_wire.cpp)  # key-frames C API (n-wire)
   target_include_directories(smsh_tests PRIVATE include src)
   target_link_libraries(smsh_tests PRIVATE GTest::gtest GTest::gtest_main)
   target_compile_definitions(smsh_tests PRIVATE

@@ -200,6 +200,22 @@ smsh_status smsh_decode_connectivity(const void *payload, size_t size, uint32_t 
  * TRAILING_BYTES), the outputs then untouched. */
 smsh_status smsh_motion(const smsh_stream *stream, double *R, double *t, size_t frames);
 
+/* --------------------------------- n-wire slice: the key-frames (KEYFRAMES, tag 4) */
+
+/* How many key-frames the stream holds, J: one per cluster whose tool is not
+ * SMSH_TOOL_VERTEX_PCA, key-frame j belonging to the j-th such cluster in cluster order
+ * (of the inner stream for a ghost stream; 0 for NULL). */
+uint32_t smsh_keyframe_count(const smsh_stream *stream);
+/* The key-frames (docs/format.md "KEYFRAMES (tag 4)"), J x V x 3 positions row-major
+ * (out[3 (V j + v) + c]), V the vertices of the stream's PARAMS: for a ghost stream
+ * those of its inner stream (the ghost mesh, smsh_ghost().vertices), whose key-frames
+ * they are; the detail key-frames are not read here. n_values must be J * V * 3 (out
+ * may be NULL when it is 0). Bit-identical to the Python Decoder's `keys`. Decodes
+ * CONNECTIVITY then KEYFRAMES at each call, in the Python Decoder's order and with its
+ * error classes (a KEYFRAMES payload that is not empty when J is 0 is CORRUPT); on a
+ * stream defect the contents of out are unspecified. */
+smsh_status smsh_keyframes(const smsh_stream *stream, double *out, size_t n_values);
+
 #if defined(__GNUC__)
 #pragma GCC visibility pop
 #endif

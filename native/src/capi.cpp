@@ -354,4 +354,44 @@ smsh_status smsh_motion(const smsh_stream *s, double *R, double *t, size_t frame
     });
 }
 
+// n-wire slice: the key-frames (KEYFRAMES over CONNECTIVITY)
+uint32_t smsh_keyframe_count(const smsh_stream *s) {
+    if (!s) return 0;
+    uint32_t J = 0;
+    for (const smsh::Cluster &c : s->single.clusters) J += c.tool != SMSH_TOOL_VERTEX_PCA;
+    return J;
+}
+
+smsh_status smsh_keyframes(const smsh_stream *s, double *out, size_t n_values) {
+    if (!s) return set_error(SMSH_ERR_INVALID_ARGUMENT, "smsh_keyframes: stream is NULL");
+    const smsh::Params &p = s->single.params;
+    const uint64_t J = smsh_keyframe_count(s), want = J * p.vertices * 3;
+    if (n_values != want)
+        return set_error(SMSH_ERR_INVALID_ARGUMENT,
+                         "smsh_keyframes: n_values must be " + std::to_string(want));
+    if (!out && n_values) return set_error(SMSH_ERR_INVALID_ARGUMENT, "smsh_keyframes: out is NULL");
+    return guarded([&] {
+        const smsh::Section *conn = nullptr, *keys = nullptr;
+        for (const smsh::Section &sec : s->single.container.sections) {
+            if (sec.tag == smsh::TAG_CONNECTIVITY && !conn) conn = &sec;
+            if (sec.tag == smsh::TAG_KEYFRAMES && !keys) keys = &sec;
+        }
+        if (!conn || !keys) smsh::fail(SMSH_ERR_INTERNAL, "smsh_keyframes: a section is missing");
+        std::vector<int32_t> F = smsh::decode_connectivity(conn->payload, p.vertices, p.faces);
+        if (J == 0) {
+            if (keys->payload.size)
+                smsh::fail(SMSH_ERR_CORRUPT, std::to_string(keys->payload.size) +
+                               " bytes of key-frames, but no cluster has a key-frame",
+                           "KEYFRAMES", int64_t(keys->offset));
+            return;
+        }
+        std::vector<uint32_t> faces(F.begin(), F.end());
+        const size_t N = 3 * size_t(p.vertices);
+        smsh::decode_keyframes_each(keys->payload, faces, p.vertices, int64_t(J), keys->offset,
+                                    "KEYFRAMES", nullptr, [&](uint32_t j, const double *x) {
+                                        if (N) std::memcpy(out + size_t(j) * N, x, N * sizeof(double));
+                                    });
+    });
+}
+
 }  // extern "C"
