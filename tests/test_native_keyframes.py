@@ -1,0 +1,219 @@
+"""Conformance of ``libsmsh``'s key-frames (``smsh_keyframes``, docs/format.md "KEYFRAMES
+(tag 4)") with the Python decoder: the same key-frame positions, bit for bit, as
+``Decoder(data).keys`` on the frozen fixtures and on streams encoded here (every tool,
+any-face-order, isolated vertices, a ghost stream's inner key-frames), and the same error
+class on damaged KEYFRAMES payloads (bytes flipped behind a valid CRC, lengths cut, a
+payload where no cluster has a key-frame).
+
+Through ctypes on ``native/build/libsmsh.so`` (beside ``SMSH_DECODE`` when set: ``make
+native-asan`` runs these on the sanitizer build); skipped when it is not built.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from spectramesh.bitstream import SectionTag, read_container, write_container
+from spectramesh.codec import encode
+from spectramesh.codec.decoder import Decoder
+from spectramesh.codec.ghost.decoder import GhostDecoder
+from spectramesh.errors import FormatError
+from spectramesh.samples import datasets, synthetic
+
+ROOT = Path(__file__).resolve().parents[1]
+_DECODE = Path(os.environ.get("SMSH_DECODE", ROOT / "native" / "build" / "smsh-decode"))
+LIB = _DECODE.parent / "libsmsh.so"
+FIXTURES = sorted((ROOT / "tests" / "fixtures").glob("*.smsh"))
+
+if not LIB.is_file() and os.environ.get("CI"):
+    raise RuntimeError(f"the native decoder is not built in CI ({LIB} absent)")
+pytestmark = pytest.mark.skipif(not LIB.is_file(),
+                                reason=f"libsmsh is not built ({LIB} absent: `make native`)")
+#: a sanitizer build loads into Python only behind its runtime (LD_PRELOAD=libasan.so)
+_SANITIZED = LIB.is_file() and b"__asan_init" in LIB.read_bytes()
+_PRELOADED = "asan" in os.environ.get("LD_PRELOAD", "")
+
+
+class GhostInfo(ctypes.Structure):
+    _fields_ = [("vertices", ctypes.c_uint32), ("faces", ctypes.c_uint32),
+                ("detail_keyframes", ctypes.c_uint32), ("reimpose", ctypes.c_uint32),
+                ("inner_bytes", ctypes.c_uint64)]
+
+
+@pytest.fixture(scope="module")
+def lib():
+    if _SANITIZED and not _PRELOADED:
+        pytest.skip("a sanitizer build of libsmsh: run with LD_PRELOAD=$(gcc "
+                    "-print-file-name=libasan.so)")
+    so = ctypes.CDLL(str(LIB))
+    so.smsh_open.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_void_p,
+                             ctypes.POINTER(ctypes.c_void_p)]
+    so.smsh_open.restype = ctypes.c_int
+    so.smsh_close.argtypes = [ctypes.c_void_p]
+    for name in ("smsh_vertices", "smsh_keyframe_count"):
+        getattr(so, name).argtypes = [ctypes.c_void_p]
+        getattr(so, name).restype = ctypes.c_uint32
+    so.smsh_is_ghost.argtypes = [ctypes.c_void_p]
+    so.smsh_is_ghost.restype = ctypes.c_int
+    so.smsh_ghost.argtypes = [ctypes.c_void_p, ctypes.POINTER(GhostInfo)]
+    so.smsh_ghost.restype = ctypes.c_int
+    so.smsh_keyframes.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t]
+    so.smsh_keyframes.restype = ctypes.c_int
+    so.smsh_status_name.argtypes = [ctypes.c_int]
+    so.smsh_status_name.restype = ctypes.c_char_p
+    so.smsh_last_error_message.restype = ctypes.c_char_p
+    return so
+
+
+def native_keys(lib, data: bytes):
+    """The key-frames ``(J, V, 3)`` from libsmsh, or the error class name."""
+    h = ctypes.c_void_p()
+    st = lib.smsh_open(data, len(data), None, ctypes.byref(h))
+    if st:
+        return lib.smsh_status_name(st).decode()
+    try:
+        J = lib.smsh_keyframe_count(h)
+        V = lib.smsh_vertices(h)
+        if lib.smsh_is_ghost(h):  # the inner stream's key-frames: of the ghost mesh
+            g = GhostInfo()
+            assert lib.smsh_ghost(h, ctypes.byref(g)) == 0
+            V = g.vertices
+        K = np.full((J, V, 3), np.nan)
+        # a wrong size is a caller error
+        assert lib.smsh_keyframes(h, K.ctypes.data, K.size + 1) == 8
+        st = lib.smsh_keyframes(h, K.ctypes.data if K.size else None, K.size)
+        if st:
+            msg = lib.smsh_last_error_message().decode()
+            assert "\n" not in msg, msg
+            return lib.smsh_status_name(st).decode()
+        return K
+    finally:
+        lib.smsh_close(h)
+
+
+def python_keys(data: bytes):
+    """``Decoder(...).keys`` of the stream (of a ghost stream's inner one), stacked."""
+    try:
+        tags = {tag for tag, _ in read_container(data)[1]}
+        d = Decoder(GhostDecoder(data).inner) if SectionTag.GHOST in tags else Decoder(data)
+        keys = [k for k in d.keys if k is not None]
+        V = d.params.n_vertices
+        return np.stack(keys) if keys else np.zeros((0, V, 3))
+    except FormatError as exc:
+        return type(exc).__name__
+
+
+def same(a, b) -> bool:
+    if isinstance(a, str) or isinstance(b, str):
+        return a == b
+    return (a.shape == b.shape and a.dtype == b.dtype == np.float64
+            and np.array_equal(a.view(np.uint64), b.view(np.uint64)))
+
+
+@pytest.fixture(scope="module")
+def streams() -> dict[str, bytes]:
+    V, F = synthetic.bumpy_sphere(2, seed=3)
+    anim = synthetic.bend_animation(V, F, frames=10, seed=3)
+    X = anim.vertices
+    extra = X[:, :2] + np.array([0.5, -0.25, 1.0])
+    iso = anim.__class__(np.concatenate([X, extra], axis=1), anim.faces)
+    coarse = synthetic.bend_animation(*synthetic.bumpy_sphere(2), frames=12, amount=0.8)
+    refined = datasets.refine(coarse, levels=2, detail=1.0)
+    recipes = {
+        "predictive": (anim, {"clusters": 2, "bases": 40}),
+        "spectral": (anim, {"tool": "spectral", "clusters": 2, "bases": 40}),
+        "vertex_any_face_order": (anim, {"tool": "vertex", "any_face_order": True}),
+        "isolated": (iso, {"clusters": 2, "bases": 30}),
+        "ghost": (refined, {"ghost": 400, "pca_step": 5e-4}),
+    }
+    return {k: encode(a, workers=1, **o) for k, (a, o) in recipes.items()}
+
+
+@pytest.mark.parametrize("path", FIXTURES, ids=lambda p: p.name)
+def test_the_fixtures_keyframes_are_the_pythons(lib, path):
+    data = path.read_bytes()
+    got, want = native_keys(lib, data), python_keys(data)
+    assert not isinstance(want, str), want
+    assert same(got, want)
+
+
+@pytest.mark.parametrize("name", ["predictive", "spectral", "vertex_any_face_order",
+                                  "isolated", "ghost"])
+def test_encoded_streams_keyframes_are_the_pythons(lib, streams, name):
+    data = streams[name]
+    got, want = native_keys(lib, data), python_keys(data)
+    assert not isinstance(got, str), got
+    assert same(got, want)
+    assert (got.shape[0] == 0) == (name == "vertex_any_face_order")
+
+
+def _sections(data: bytes):
+    header, sections = read_container(data)
+    parts = [(t, bytes(mv)) for t, mv in sections]
+    return parts, list(header.offsets)
+
+
+def _with_keyframes(data: bytes, payload: bytes) -> bytes:
+    parts, _ = _sections(data)
+    return write_container(None, [(t, payload if t == SectionTag.KEYFRAMES else p)
+                                  for t, p in parts])
+
+
+@pytest.mark.parametrize("name", ["predictive", "isolated"])
+def test_damaged_keyframes_get_the_pythons_error_class(lib, streams, name):
+    """Bytes of KEYFRAMES flipped (two bits each) behind a valid CRC."""
+    data = streams[name]
+    parts, offsets = _sections(data)
+    j = [t for t, _ in parts].index(SectionTag.KEYFRAMES)
+    payload, off = parts[j][1], offsets[j]
+    outcomes = set()
+    for i in sorted({*range(min(len(payload), 64)), *range(64, len(payload), 7)}):
+        for bit in (i % 8, (i + 5) % 8):
+            bad = bytearray(data)
+            bad[off + i] ^= 1 << bit
+            head = bytes(bad[off - 12:off - 4])
+            crc = zlib.crc32(bytes(bad[off:off + len(payload)]), zlib.crc32(head))
+            bad[off - 4:off] = crc.to_bytes(4, "little")
+            got, want = native_keys(lib, bytes(bad)), python_keys(bytes(bad))
+            assert same(got, want), (i, bit, got if isinstance(got, str) else "ok", want)
+            outcomes.add(want if isinstance(want, str) else "ok")
+    assert {"ok", "CorruptStreamError"} <= outcomes
+
+
+def test_keyframes_cut_short_get_the_pythons_error_class(lib, streams):
+    """The KEYFRAMES payload cut at many lengths, or one byte longer."""
+    data = streams["predictive"]
+    payload = dict(_sections(data)[0])[SectionTag.KEYFRAMES]
+    outcomes = set()
+    for n in [*range(min(len(payload), 48)), *range(48, len(payload), 13), len(payload) + 1]:
+        cut = payload[:n] if n <= len(payload) else payload + b"\0"
+        bad = _with_keyframes(data, cut)
+        got, want = native_keys(lib, bad), python_keys(bad)
+        assert isinstance(want, str) and got == want, (n, got, want)
+        outcomes.add(want)
+    assert {"TruncatedStreamError", "TrailingBytesError"} <= outcomes
+
+
+def test_keyframes_where_no_cluster_has_one(lib, streams):
+    """A VERTEX_PCA stream: an empty payload is right, any byte is CORRUPT; and another
+    stream's key-frames, of the wrong count, are CORRUPT too."""
+    data = streams["vertex_any_face_order"]
+    for extra in (b"\0", dict(_sections(streams["predictive"])[0])[SectionTag.KEYFRAMES]):
+        bad = _with_keyframes(data, extra)
+        got, want = native_keys(lib, bad), python_keys(bad)
+        assert want == "CorruptStreamError" and got == want, (got, want)
+    V, F = synthetic.bumpy_sphere(2, seed=3)
+    one = encode(synthetic.bend_animation(V, F, frames=10, seed=3), workers=1, clusters=1,
+                 bases=40)
+    assert sum(k is not None for k in Decoder(streams["predictive"]).keys) == 2
+    bad = _with_keyframes(streams["predictive"],
+                          dict(_sections(one)[0])[SectionTag.KEYFRAMES])
+    got, want = native_keys(lib, bad), python_keys(bad)
+    assert isinstance(want, str) and got == want, (got, want)
+
