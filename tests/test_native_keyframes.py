@@ -1,7 +1,8 @@
 """Conformance of ``libsmsh``'s key-frames (``smsh_keyframes``, docs/format.md "KEYFRAMES
 (tag 4)") with the Python decoder: the same key-frame positions, bit for bit, as
-``Decoder(data).keys`` on the frozen fixtures and on streams encoded here (every tool,
-any-face-order, isolated vertices, a ghost stream's inner key-frames), and the same error
+``Decoder(data).keys`` on the frozen fixtures, on every stream of ``test_native``'s
+recipes (every tool, both connectivity methods, isolated vertices, ghost streams) and on a
+ghost stream with inner key-frames, and the same error
 class on damaged KEYFRAMES payloads (bytes flipped behind a valid CRC, lengths cut, a
 payload where no cluster has a key-frame).
 
@@ -25,6 +26,7 @@ from spectramesh.codec.decoder import Decoder
 from spectramesh.codec.ghost.decoder import GhostDecoder
 from spectramesh.errors import FormatError
 from spectramesh.samples import datasets, synthetic
+from test_native import RECIPES, streams  # noqa: F401
 
 ROOT = Path(__file__).resolve().parents[1]
 _DECODE = Path(os.environ.get("SMSH_DECODE", ROOT / "native" / "build" / "smsh-decode"))
@@ -117,22 +119,11 @@ def same(a, b) -> bool:
 
 
 @pytest.fixture(scope="module")
-def streams() -> dict[str, bytes]:
-    V, F = synthetic.bumpy_sphere(2, seed=3)
-    anim = synthetic.bend_animation(V, F, frames=10, seed=3)
-    X = anim.vertices
-    extra = X[:, :2] + np.array([0.5, -0.25, 1.0])
-    iso = anim.__class__(np.concatenate([X, extra], axis=1), anim.faces)
+def ghost_keyed() -> bytes:
+    """A ghost stream whose inner stream has key-frames (test_native's are VERTEX_PCA)."""
     coarse = synthetic.bend_animation(*synthetic.bumpy_sphere(2), frames=12, amount=0.8)
     refined = datasets.refine(coarse, levels=2, detail=1.0)
-    recipes = {
-        "predictive": (anim, {"clusters": 2, "bases": 40}),
-        "spectral": (anim, {"tool": "spectral", "clusters": 2, "bases": 40}),
-        "vertex_any_face_order": (anim, {"tool": "vertex", "any_face_order": True}),
-        "isolated": (iso, {"clusters": 2, "bases": 30}),
-        "ghost": (refined, {"ghost": 400, "pca_step": 5e-4}),
-    }
-    return {k: encode(a, workers=1, **o) for k, (a, o) in recipes.items()}
+    return encode(refined, workers=1, ghost=400, clusters=2, bases=30)
 
 
 @pytest.mark.parametrize("path", FIXTURES, ids=lambda p: p.name)
@@ -143,14 +134,24 @@ def test_the_fixtures_keyframes_are_the_pythons(lib, path):
     assert same(got, want)
 
 
-@pytest.mark.parametrize("name", ["predictive", "spectral", "vertex_any_face_order",
-                                  "isolated", "ghost"])
-def test_encoded_streams_keyframes_are_the_pythons(lib, streams, name):
+@pytest.mark.parametrize("name", sorted(RECIPES))
+def test_encoded_streams_keyframes_are_the_pythons(lib, streams, name):  # noqa: F811
     data = streams[name]
     got, want = native_keys(lib, data), python_keys(data)
     assert not isinstance(got, str), got
     assert same(got, want)
-    assert (got.shape[0] == 0) == (name == "vertex_any_face_order")
+
+
+def test_the_recipes_have_keyframes_and_none(lib, streams):  # noqa: F811
+    counts = {n: native_keys(lib, d).shape[0] for n, d in streams.items()}
+    assert counts["vertex_pca"] == 0 and counts["predictive_options"] == 3, counts
+
+
+def test_a_ghost_streams_keyframes_are_its_inner_streams(lib, ghost_keyed):
+    got, want = native_keys(lib, ghost_keyed), python_keys(ghost_keyed)
+    assert not isinstance(got, str), got
+    assert got.shape[0] == 2 and got.shape[1] < 2562
+    assert same(got, want)
 
 
 def _sections(data: bytes):
@@ -165,8 +166,8 @@ def _with_keyframes(data: bytes, payload: bytes) -> bytes:
                                   for t, p in parts])
 
 
-@pytest.mark.parametrize("name", ["predictive", "isolated"])
-def test_damaged_keyframes_get_the_pythons_error_class(lib, streams, name):
+@pytest.mark.parametrize("name", ["predictive", "isolated_metadata", "spectral_pca_shape"])
+def test_damaged_keyframes_get_the_pythons_error_class(lib, streams, name):  # noqa: F811
     """Bytes of KEYFRAMES flipped (two bits each) behind a valid CRC."""
     data = streams[name]
     parts, offsets = _sections(data)
@@ -186,7 +187,7 @@ def test_damaged_keyframes_get_the_pythons_error_class(lib, streams, name):
     assert {"ok", "CorruptStreamError"} <= outcomes
 
 
-def test_keyframes_cut_short_get_the_pythons_error_class(lib, streams):
+def test_keyframes_cut_short_get_the_pythons_error_class(lib, streams):  # noqa: F811
     """The KEYFRAMES payload cut at many lengths, or one byte longer."""
     data = streams["predictive"]
     payload = dict(_sections(data)[0])[SectionTag.KEYFRAMES]
@@ -200,10 +201,10 @@ def test_keyframes_cut_short_get_the_pythons_error_class(lib, streams):
     assert {"TruncatedStreamError", "TrailingBytesError"} <= outcomes
 
 
-def test_keyframes_where_no_cluster_has_one(lib, streams):
+def test_keyframes_where_no_cluster_has_one(lib, streams):  # noqa: F811
     """A VERTEX_PCA stream: an empty payload is right, any byte is CORRUPT; and another
     stream's key-frames, of the wrong count, are CORRUPT too."""
-    data = streams["vertex_any_face_order"]
+    data = streams["vertex_pca_any_face_order"]
     for extra in (b"\0", dict(_sections(streams["predictive"])[0])[SectionTag.KEYFRAMES]):
         bad = _with_keyframes(data, extra)
         got, want = native_keys(lib, bad), python_keys(bad)
