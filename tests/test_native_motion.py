@@ -36,7 +36,7 @@ if not LIB.is_file() and os.environ.get("CI"):
     raise RuntimeError(f"the native decoder is not built in CI ({LIB} absent)")
 pytestmark = pytest.mark.skipif(not LIB.is_file(),
                                 reason=f"libsmsh is not built ({LIB} absent: `make native`)")
-#: a sanitizer build loads into Python only behind its runtime (LD_PRELOAD=libasan.so)
+#: a sanitizer build loads into Python only behind its runtime (LD_PRELOAD: libasan, libstdc++)
 _SANITIZED = LIB.is_file() and b"__asan_init" in LIB.read_bytes()
 _PRELOADED = "asan" in os.environ.get("LD_PRELOAD", "")
 
@@ -44,8 +44,9 @@ _PRELOADED = "asan" in os.environ.get("LD_PRELOAD", "")
 @pytest.fixture(scope="module")
 def lib():
     if _SANITIZED and not _PRELOADED:
-        pytest.skip("a sanitizer build of libsmsh: run with LD_PRELOAD=$(gcc "
-                    "-print-file-name=libasan.so)")
+        pytest.skip("a sanitizer build of libsmsh: run with LD_PRELOAD=\"$(gcc "
+                    "-print-file-name=libasan.so) $(gcc -print-file-name=libstdc++.so)\" "
+                    "(libasan alone aborts at the library's first C++ exception)")
     so = ctypes.CDLL(str(LIB))
     so.smsh_open.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_void_p,
                              ctypes.POINTER(ctypes.c_void_p)]
