@@ -13,14 +13,20 @@ native-asan`` runs these on the sanitizer build); skipped when it is not built.
 from __future__ import annotations
 
 import ctypes
-import os
-import zlib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from spectramesh.bitstream import SectionTag, read_container, write_container
+from native_lib import (
+    FIXTURES,
+    flipped,
+    load_library,
+    requires_lib,
+    same_bits,
+    section_of,
+    with_section,
+)
+from spectramesh.bitstream import SectionTag, read_container
 from spectramesh.codec import encode
 from spectramesh.codec.decoder import Decoder
 from spectramesh.codec.ghost.decoder import GhostDecoder
@@ -28,18 +34,7 @@ from spectramesh.errors import FormatError
 from spectramesh.samples import datasets, synthetic
 from test_native import RECIPES, streams  # noqa: F401
 
-ROOT = Path(__file__).resolve().parents[1]
-_DECODE = Path(os.environ.get("SMSH_DECODE", ROOT / "native" / "build" / "smsh-decode"))
-LIB = _DECODE.parent / "libsmsh.so"
-FIXTURES = sorted((ROOT / "tests" / "fixtures").glob("*.smsh"))
-
-if not LIB.is_file() and os.environ.get("CI"):
-    raise RuntimeError(f"the native decoder is not built in CI ({LIB} absent)")
-pytestmark = pytest.mark.skipif(not LIB.is_file(),
-                                reason=f"libsmsh is not built ({LIB} absent: `make native`)")
-#: a sanitizer build loads into Python only behind its runtime (LD_PRELOAD: libasan, libstdc++)
-_SANITIZED = LIB.is_file() and b"__asan_init" in LIB.read_bytes()
-_PRELOADED = "asan" in os.environ.get("LD_PRELOAD", "")
+pytestmark = requires_lib
 
 
 class GhostInfo(ctypes.Structure):
@@ -50,15 +45,7 @@ class GhostInfo(ctypes.Structure):
 
 @pytest.fixture(scope="module")
 def lib():
-    if _SANITIZED and not _PRELOADED:
-        pytest.skip("a sanitizer build of libsmsh: run with LD_PRELOAD=\"$(gcc "
-                    "-print-file-name=libasan.so) $(gcc -print-file-name=libstdc++.so)\" "
-                    "(libasan alone aborts at the library's first C++ exception)")
-    so = ctypes.CDLL(str(LIB))
-    so.smsh_open.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_void_p,
-                             ctypes.POINTER(ctypes.c_void_p)]
-    so.smsh_open.restype = ctypes.c_int
-    so.smsh_close.argtypes = [ctypes.c_void_p]
+    so = load_library()
     for name in ("smsh_vertices", "smsh_keyframe_count"):
         getattr(so, name).argtypes = [ctypes.c_void_p]
         getattr(so, name).restype = ctypes.c_uint32
@@ -68,9 +55,6 @@ def lib():
     so.smsh_ghost.restype = ctypes.c_int
     so.smsh_keyframes.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t]
     so.smsh_keyframes.restype = ctypes.c_int
-    so.smsh_status_name.argtypes = [ctypes.c_int]
-    so.smsh_status_name.restype = ctypes.c_char_p
-    so.smsh_last_error_message.restype = ctypes.c_char_p
     return so
 
 
@@ -112,12 +96,6 @@ def python_keys(data: bytes):
         return type(exc).__name__
 
 
-def same(a, b) -> bool:
-    if isinstance(a, str) or isinstance(b, str):
-        return a == b
-    return (a.shape == b.shape and a.dtype == b.dtype == np.float64
-            and np.array_equal(a.view(np.uint64), b.view(np.uint64)))
-
 
 @pytest.fixture(scope="module")
 def ghost_keyed() -> bytes:
@@ -132,7 +110,7 @@ def test_the_fixtures_keyframes_are_the_pythons(lib, path):
     data = path.read_bytes()
     got, want = native_keys(lib, data), python_keys(data)
     assert not isinstance(want, str), want
-    assert same(got, want)
+    assert same_bits(got, want)
 
 
 @pytest.mark.parametrize("name", sorted(RECIPES))
@@ -140,7 +118,7 @@ def test_encoded_streams_keyframes_are_the_pythons(lib, streams, name):  # noqa:
     data = streams[name]
     got, want = native_keys(lib, data), python_keys(data)
     assert not isinstance(got, str), got
-    assert same(got, want)
+    assert same_bits(got, want)
 
 
 def test_the_recipes_have_keyframes_and_none(lib, streams):  # noqa: F811
@@ -152,38 +130,22 @@ def test_a_ghost_streams_keyframes_are_its_inner_streams(lib, ghost_keyed):
     got, want = native_keys(lib, ghost_keyed), python_keys(ghost_keyed)
     assert not isinstance(got, str), got
     assert got.shape[0] == 2 and got.shape[1] < 2562
-    assert same(got, want)
+    assert same_bits(got, want)
 
 
-def _sections(data: bytes):
-    header, sections = read_container(data)
-    parts = [(t, bytes(mv)) for t, mv in sections]
-    return parts, list(header.offsets)
-
-
-def _with_keyframes(data: bytes, payload: bytes) -> bytes:
-    parts, _ = _sections(data)
-    return write_container(None, [(t, payload if t == SectionTag.KEYFRAMES else p)
-                                  for t, p in parts])
 
 
 @pytest.mark.parametrize("name", ["predictive", "isolated_metadata", "spectral_pca_shape"])
 def test_damaged_keyframes_get_the_pythons_error_class(lib, streams, name):  # noqa: F811
     """Bytes of KEYFRAMES flipped (two bits each) behind a valid CRC."""
     data = streams[name]
-    parts, offsets = _sections(data)
-    j = [t for t, _ in parts].index(SectionTag.KEYFRAMES)
-    payload, off = parts[j][1], offsets[j]
+    payload, off = section_of(data, SectionTag.KEYFRAMES)
     outcomes = set()
     for i in sorted({*range(min(len(payload), 64)), *range(64, len(payload), 7)}):
         for bit in (i % 8, (i + 5) % 8):
-            bad = bytearray(data)
-            bad[off + i] ^= 1 << bit
-            head = bytes(bad[off - 12:off - 4])
-            crc = zlib.crc32(bytes(bad[off:off + len(payload)]), zlib.crc32(head))
-            bad[off - 4:off] = crc.to_bytes(4, "little")
-            got, want = native_keys(lib, bytes(bad)), python_keys(bytes(bad))
-            assert same(got, want), (i, bit, got if isinstance(got, str) else "ok", want)
+            bad = flipped(data, off, len(payload), i, bit)
+            got, want = native_keys(lib, bad), python_keys(bad)
+            assert same_bits(got, want), (i, bit, got if isinstance(got, str) else "ok", want)
             outcomes.add(want if isinstance(want, str) else "ok")
     assert {"ok", "CorruptStreamError"} <= outcomes
 
@@ -191,11 +153,11 @@ def test_damaged_keyframes_get_the_pythons_error_class(lib, streams, name):  # n
 def test_keyframes_cut_short_get_the_pythons_error_class(lib, streams):  # noqa: F811
     """The KEYFRAMES payload cut at many lengths, or one byte longer."""
     data = streams["predictive"]
-    payload = dict(_sections(data)[0])[SectionTag.KEYFRAMES]
+    payload = section_of(data, SectionTag.KEYFRAMES)[0]
     outcomes = set()
     for n in [*range(min(len(payload), 48)), *range(48, len(payload), 13), len(payload) + 1]:
         cut = payload[:n] if n <= len(payload) else payload + b"\0"
-        bad = _with_keyframes(data, cut)
+        bad = with_section(data, SectionTag.KEYFRAMES, cut)
         got, want = native_keys(lib, bad), python_keys(bad)
         assert isinstance(want, str) and got == want, (n, got, want)
         outcomes.add(want)
@@ -206,16 +168,16 @@ def test_keyframes_where_no_cluster_has_one(lib, streams):  # noqa: F811
     """A VERTEX_PCA stream: an empty payload is right, any byte is CORRUPT; and another
     stream's key-frames, of the wrong count, are CORRUPT too."""
     data = streams["vertex_pca_any_face_order"]
-    for extra in (b"\0", dict(_sections(streams["predictive"])[0])[SectionTag.KEYFRAMES]):
-        bad = _with_keyframes(data, extra)
+    for extra in (b"\0", section_of(streams["predictive"], SectionTag.KEYFRAMES)[0]):
+        bad = with_section(data, SectionTag.KEYFRAMES, extra)
         got, want = native_keys(lib, bad), python_keys(bad)
         assert want == "CorruptStreamError" and got == want, (got, want)
     V, F = synthetic.bumpy_sphere(2, seed=3)
     one = encode(synthetic.bend_animation(V, F, frames=10, seed=3), workers=1, clusters=1,
                  bases=40)
     assert sum(k is not None for k in Decoder(streams["predictive"]).keys) == 2
-    bad = _with_keyframes(streams["predictive"],
-                          dict(_sections(one)[0])[SectionTag.KEYFRAMES])
+    bad = with_section(streams["predictive"], SectionTag.KEYFRAMES,
+                       section_of(one, SectionTag.KEYFRAMES)[0])
     got, want = native_keys(lib, bad), python_keys(bad)
     assert isinstance(want, str) and got == want, (got, want)
 

@@ -11,14 +11,20 @@ native-asan`` runs these on the sanitizer build); skipped when it is not built.
 from __future__ import annotations
 
 import ctypes
-import os
-import zlib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from spectramesh.bitstream import SectionTag, read_container, write_container
+from native_lib import (
+    FIXTURES,
+    flipped,
+    load_library,
+    requires_lib,
+    same_bits,
+    section_of,
+    with_section,
+)
+from spectramesh.bitstream import SectionTag, read_container
 from spectramesh.codec import encode
 from spectramesh.codec.decoder import Decoder
 from spectramesh.codec.ghost.decoder import GhostDecoder
@@ -27,38 +33,16 @@ from spectramesh.coding.motion import decode_motion
 from spectramesh.errors import FormatError
 from spectramesh.samples import datasets, synthetic
 
-ROOT = Path(__file__).resolve().parents[1]
-_DECODE = Path(os.environ.get("SMSH_DECODE", ROOT / "native" / "build" / "smsh-decode"))
-LIB = _DECODE.parent / "libsmsh.so"
-FIXTURES = sorted((ROOT / "tests" / "fixtures").glob("*.smsh"))
-
-if not LIB.is_file() and os.environ.get("CI"):
-    raise RuntimeError(f"the native decoder is not built in CI ({LIB} absent)")
-pytestmark = pytest.mark.skipif(not LIB.is_file(),
-                                reason=f"libsmsh is not built ({LIB} absent: `make native`)")
-#: a sanitizer build loads into Python only behind its runtime (LD_PRELOAD: libasan, libstdc++)
-_SANITIZED = LIB.is_file() and b"__asan_init" in LIB.read_bytes()
-_PRELOADED = "asan" in os.environ.get("LD_PRELOAD", "")
+pytestmark = requires_lib
 
 
 @pytest.fixture(scope="module")
 def lib():
-    if _SANITIZED and not _PRELOADED:
-        pytest.skip("a sanitizer build of libsmsh: run with LD_PRELOAD=\"$(gcc "
-                    "-print-file-name=libasan.so) $(gcc -print-file-name=libstdc++.so)\" "
-                    "(libasan alone aborts at the library's first C++ exception)")
-    so = ctypes.CDLL(str(LIB))
-    so.smsh_open.argtypes = [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_void_p,
-                             ctypes.POINTER(ctypes.c_void_p)]
-    so.smsh_open.restype = ctypes.c_int
-    so.smsh_close.argtypes = [ctypes.c_void_p]
+    so = load_library()
     so.smsh_frames.argtypes = [ctypes.c_void_p]
     so.smsh_frames.restype = ctypes.c_uint32
     so.smsh_motion.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t]
     so.smsh_motion.restype = ctypes.c_int
-    so.smsh_status_name.argtypes = [ctypes.c_int]
-    so.smsh_status_name.restype = ctypes.c_char_p
-    so.smsh_last_error_message.restype = ctypes.c_char_p
     return so
 
 
@@ -96,12 +80,6 @@ def python_motion(data: bytes):
         return type(exc).__name__
 
 
-def same(a, b) -> bool:
-    if isinstance(a, str) or isinstance(b, str):
-        return a == b
-    return all(x.shape == y.shape and np.array_equal(x.view(np.uint64), y.view(np.uint64))
-               for x, y in zip(a, b, strict=True))
-
 
 @pytest.fixture(scope="module")
 def streams() -> dict[str, bytes]:
@@ -134,7 +112,7 @@ def test_the_fixtures_motion_is_the_pythons(lib, path):
     data = path.read_bytes()
     got, want = native_motion(lib, data), python_motion(data)
     assert not isinstance(want, str)
-    assert same(got, want)
+    assert same_bits(got, want)
     assert np.array_equal(want[0], Decoder(data).R) or SectionTag.GHOST in {
         t for t, _ in read_container(data)[1]}
 
@@ -145,37 +123,26 @@ def test_encoded_streams_motion_is_the_pythons(lib, streams, name):
     data = streams[name]
     got, want = native_motion(lib, data), python_motion(data)
     assert not isinstance(got, str), got
-    assert same(got, want)
+    assert same_bits(got, want)
     if name != "ghost":
         d = Decoder(data)
-        assert same(got, (d.R, d.t))
+        assert same_bits(got, (d.R, d.t))
     if name == "predictive":  # a real motion: the rotations are not all the identity
         assert np.abs(got[0] - np.eye(3)).max() > 0.5
 
-
-def _motion_section(data: bytes):
-    header, sections = read_container(data)
-    for (tag, mv), off in zip(sections, header.offsets, strict=True):
-        if tag == SectionTag.MOTION:
-            return bytes(mv), off
-    raise AssertionError("no MOTION section")
 
 
 @pytest.mark.parametrize("name", ["predictive", "isolated"])
 def test_damaged_motion_gets_the_pythons_error_class(lib, streams, name):
     """Every byte of MOTION flipped (two bits each) behind a valid CRC."""
     data = streams[name]
-    payload, off = _motion_section(data)
+    payload, off = section_of(data, SectionTag.MOTION)
     outcomes = set()
     for i in range(len(payload)):
         for bit in (i % 8, (i + 5) % 8):
-            bad = bytearray(data)
-            bad[off + i] ^= 1 << bit
-            head = bytes(bad[off - 12:off - 4])
-            crc = zlib.crc32(bytes(bad[off:off + len(payload)]), zlib.crc32(head))
-            bad[off - 4:off] = crc.to_bytes(4, "little")
-            got, want = native_motion(lib, bytes(bad)), python_motion(bytes(bad))
-            assert same(got, want), (i, bit, got if isinstance(got, str) else "ok", want)
+            bad = flipped(data, off, len(payload), i, bit)
+            got, want = native_motion(lib, bad), python_motion(bad)
+            assert same_bits(got, want), (i, bit, got if isinstance(got, str) else "ok", want)
             outcomes.add(want if isinstance(want, str) else "ok")
     assert {"ok", "CorruptStreamError"} <= outcomes
 
@@ -183,12 +150,9 @@ def test_damaged_motion_gets_the_pythons_error_class(lib, streams, name):
 def test_motion_cut_short_gets_the_pythons_error_class(lib, streams):
     """The MOTION payload cut at every length, or one byte longer."""
     data = streams["predictive"]
-    header, sections = read_container(data)
-    parts = [(t, bytes(mv)) for t, mv in sections]
-    j = [t for t, _ in parts].index(SectionTag.MOTION)
-    payload = parts[j][1]
+    payload, _ = section_of(data, SectionTag.MOTION)
     for n in [*range(len(payload)), len(payload) + 1]:
         cut = payload[:n] if n <= len(payload) else payload + b"\0"
-        bad = write_container(None, [(t, p if k != j else cut) for k, (t, p) in enumerate(parts)])
+        bad = with_section(data, SectionTag.MOTION, cut)
         got, want = native_motion(lib, bad), python_motion(bad)
         assert isinstance(want, str) and got == want, (n, got, want)

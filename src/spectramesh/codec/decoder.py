@@ -144,45 +144,10 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
            workers: int | None = None, limits: DecodeLimits | None = None,
            max_vertices: int | None = None, max_memory: int | str | None = None
            ) -> Animation:
-    """Decompress a single-resolution ``.smsh`` stream, or only some of its frames
-    (:func:`spectramesh.codec.decode` takes ghost streams too).
+    """Decompress a single-resolution ``.smsh`` stream, or only some of its frames.
 
-    Parameters
-    ----------
-    data : bytes-like
-        The stream, whole.
-    frames : slice, range or sequence of int, optional
-        Decode only these frames (random access: only the clusters that hold them are
-        decoded, and only these frames of them). Default: all.
-    progress : bool or callable
-        Show a progress bar over the clusters (see
-        :func:`~spectramesh.runtime.parallel.progress_bar`).
-    workers : int, optional
-        Processes for the per-cluster work (default: the usable cores, fewer when
-        ``max_memory`` needs it); the result is the same whatever the count.
-    limits : DecodeLimits, optional
-        What the stream may ask for (default: :class:`~spectramesh.codec.limits.
-        DecodeLimits`, safe for untrusted streams; ``DecodeLimits.unlimited()`` for
-        none).
-    max_vertices, max_memory : optional
-        Replace these fields of ``limits``; ``max_memory`` in bytes or as a size
-        (``"8G"``), and raising it raises the vertices x bases and frames x vertices
-        limits with it.
-
-    Returns
-    -------
-    Animation
-        ``vertices (n,V,3) float64`` for the selected frames, in the order asked for, and
-        exactly the encoder's ``faces (T,3)`` and vertex order.
-
-    Raises
-    ------
-    DecodeLimitError
-        The stream asks for more than ``limits`` allow (checked before any expensive
-        step); the message names the limit to raise.
-    FormatError
-        (subclasses only) for a stream that is truncated, damaged, of an unsupported
-        version, or otherwise not one this library writes.
+    The parameters, result and errors are those of :func:`spectramesh.codec.decode`,
+    which takes ghost streams too and calls this for the others.
     """
     lim = resolve_limits(limits, max_vertices=max_vertices, max_memory=max_memory)
     stream = guard(ParsedStream, data)

@@ -147,18 +147,8 @@ class ParsedStream:
 
 def stream_info(data: bytes | bytearray | memoryview) -> dict:
     """Return the header, parameters and bit budget by section of a single-resolution
-    stream, without decoding payloads (:func:`spectramesh.codec.stream_info` takes ghost
-    streams too).
-
-    Returns
-    -------
-    dict
-        JSON-ready: version, counts, clusters (frames, basis size, steps), per section
-        its bytes and bits per vertex per frame, and ``decode_cost``: what a full decode
-        with one worker takes (:class:`~spectramesh.codec.limits.DecodeCost`: vertices x
-        bases, frames x vertices, estimated memory in bytes) and whether the default
-        limits allow it.
-    """
+    stream, without decoding payloads: the dict :func:`spectramesh.codec.stream_info`
+    describes (it takes ghost streams too and calls this for the others)."""
     s = ParsedStream(data)
     p = s.params
     total = len(memoryview(data).cast("B"))
