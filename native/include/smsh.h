@@ -216,6 +216,25 @@ uint32_t smsh_keyframe_count(const smsh_stream *stream);
  * stream defect the contents of out are unspecified. */
 smsh_status smsh_keyframes(const smsh_stream *stream, double *out, size_t n_values);
 
+/* ------------------------------------------- vertex positions (issue 21: frames) */
+
+/* Decode frames first .. first + count - 1 into out: count x V x 3 values, row-major
+ * (out[3 (V i + v) + c], frame first + i), world positions exactly as the Python
+ * `spectramesh.decode(data, frames=range(first, first + count)).vertices` gives them to
+ * 1e-6 of the bounding-box diagonal (docs/format.md "Decoding procedure"), vertices in
+ * the stream's (the caller's) order. n_values must be count * V * 3. Random access: only
+ * the clusters that hold the range are decoded. The handle keeps the decoding state of
+ * the last cluster used (its basis and factored transfer: one cluster's working set), so
+ * a player that asks for frames one call after another pays for a cluster once; a handle
+ * is therefore not to be used by two threads at once (open one per thread). The stream
+ * is checked as the Python decoder checks it (same status class on a defect); on failure
+ * the contents of out are unspecified. */
+smsh_status smsh_decode_frames(smsh_stream *stream, uint32_t first, uint32_t count,
+                               double *out, size_t n_values);
+/* The same into a float buffer (computed in double, rounded at the end). */
+smsh_status smsh_decode_frames_f32(smsh_stream *stream, uint32_t first, uint32_t count,
+                                   float *out, size_t n_values);
+
 #if defined(__GNUC__)
 #pragma GCC visibility pop
 #endif
