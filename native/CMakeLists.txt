@@ -58,7 +58,7 @@ if(SMSH_TESTS)
   target_sources(smsh_tests PRIVATE tests/test_coefficients.cpp)  # COEFFICIENTS (n-coef)
   target_sources(smsh_tests PRIVATE tests/test_wire.cpp)  # key-frames C API (n-wire)
   target_include_directories(smsh_tests PRIVATE include src)
-  target_link_libraries(smsh_tests PRIVATE GTest::gtest GTest::gtest_main)
+  target_link_libraries(smsh_tests PRIVATE GTest::gtest GTest::gtest_main Eigen3::Eigen)
   target_compile_definitions(smsh_tests PRIVATE
     SMSH_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/tests/data"
     SMSH_FIXTURES="${CMAKE_CURRENT_SOURCE_DIR}/../tests/fixtures")
