@@ -42,9 +42,11 @@ from .records import decode_result, encode_result, plan_text
 
 #: Extensions ``decode --format`` accepts (formats written to one file).
 DECODE_FORMATS = tuple(s.name for s in FILE_SUFFIXES if s.listed and s.one_file)
+#: ``decode --engine`` (``spectramesh.codec.api.ENGINES``, not imported here: start-up).
+DECODE_ENGINES = ("auto", "python", "native")
 
 # ``plan_text`` is imported above for the callers that take it from here.
-__all__ = ["DECODE_FORMATS", "plan_text", "register"]
+__all__ = ["DECODE_ENGINES", "DECODE_FORMATS", "plan_text", "register"]
 
 
 def _add_output_options(s, output_help: str) -> None:
@@ -144,6 +146,11 @@ def register(sub) -> None:
                    "512M (default 4G; also bounds vertices x bases and frames x vertices)")
     s.add_argument("--no-limits", action="store_true",
                    help="no decoder limits at all (trusted streams only)")
+    s.add_argument("--engine", choices=DECODE_ENGINES, default="auto",
+                   help="the decoder: native is libsmsh (native/, `make native`: the same "
+                   "faces, positions within 1e-6 of the bounding-box diagonal, several "
+                   "times faster), python this package's; auto (default) native when "
+                   "libsmsh is found (SPECTRAMESH_LIBSMSH, native/build), else python")
     s.add_argument("--original", metavar="FILE",
                    help="the animation that was encoded: report KG, LR, STED against it")
     add_read_options(s, "reading --original")
@@ -285,7 +292,7 @@ class _Decoded:
 
 
 def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force: bool,
-                     lim_kw: dict):
+                     lim_kw: dict, engine: str = "python"):
     """Decode ``data`` straight into a PC2/MDD file (atomically); return a summary of the
     animation written and the bytes written."""
     import numpy as np  # defers numpy: start-up
@@ -303,7 +310,7 @@ def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force
     with atomic_path(out, force=force, unnamed=True) as tmp:  # nothing named if killed
         with open(tmp, "wb") as fh:
             w = CacheWriter(fh, kind, sel.size, int(info["vertices"]), t, fps)
-            for _, X in decode_frames(data, sel, **lim_kw):
+            for _, X in decode_frames(data, sel, engine=engine, **lim_kw):
                 w.write(X)
             w.close()
             fh.flush()
@@ -335,20 +342,26 @@ def _cmd_decode(args) -> int:
         if args.original:
             raise UsageError("--original with --scheduler: measure the quality with a local "
                              "decode (or encode --quality, which measures on the workers)")
+        if args.engine == "native":
+            raise UsageError("--engine native with --scheduler: the Dask workers decode "
+                             "with the Python decoder")
         return run_distributed(args, "decode", jobs, frames=frames)
+    from ..codec.api import resolve_engine  # defers the codec (numpy/scipy): start-up
+
+    engine = resolve_engine(args.engine)  # once, before any input: native missing is usage
     originals: dict = {}
 
     def decode_one(job: Job, progress: Progress) -> Result:
         if args.original and "anim" not in originals:
             with progress.step("read original"):
                 originals["anim"] = io.read(args.original, **read_options(args))
-        return _decode_one(args, job, progress, fmt, frames, originals.get("anim"))
+        return _decode_one(args, job, progress, fmt, frames, originals.get("anim"), engine)
 
     return run_each(args, "decode", jobs, decode_one)
 
 
 def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | None,
-                original) -> Result:
+                original, engine: str = "python") -> Result:
     from .. import codec  # defers the codec (numpy/scipy): start-up
     from ..animation import Animation  # defers numpy: start-up
     from ..codec.limits import DecodeLimits  # defers the codec: start-up
@@ -376,10 +389,11 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
         # a point cache is written frame by frame as the frames are decoded
         with progress.step("decode"), timed(times, "decode_s"):
             anim, out_bytes = _decode_to_cache(data, out, _cache_format(out), frames,
-                                               info, force, lim_kw)
+                                               info, force, lim_kw, engine)
     else:
         with progress.step("decode"), timed(times, "decode_s"):
-            anim = codec.decode(data, frames=frames, progress=progress.bar, **lim_kw)
+            anim = codec.decode(data, frames=frames, progress=progress.bar, engine=engine,
+                                **lim_kw)
         if original is not None:
             with progress.step("quality"), timed(times, "quality_s"):
                 sel = original.vertices if frames is None else original.vertices[frames]
@@ -390,5 +404,5 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
     times["total_s"] = time.perf_counter() - t_start
     counts = {"frames": anim.n_frames, "stream_frames": info["frames"],
               "vertices": anim.n_vertices, "faces": anim.n_faces, "bytes": len(data),
-              "output_bytes": out_bytes}
+              "output_bytes": out_bytes, "engine": engine}
     return decode_result(job, counts, info, times, q)

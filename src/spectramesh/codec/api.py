@@ -14,7 +14,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..animation import Animation
+from ..errors import UsageError
 from . import decoder as single_decoder
+from . import native
 from . import stream as single_stream
 from .ghost import (
     decode_ghost,
@@ -28,7 +30,32 @@ from .limits import DecodeLimits, resolve_limits
 from .params import EncodeParams
 from .single import encode_single
 
-__all__ = ["decode", "decode_frames", "encode", "stream_info"]
+__all__ = ["ENGINES", "decode", "decode_frames", "encode", "resolve_engine", "stream_info"]
+
+#: The decoders :func:`decode` and :func:`decode_frames` can use (``engine=``).
+ENGINES = ("auto", "python", "native")
+
+
+def resolve_engine(engine: str) -> str:
+    """``"python"`` or ``"native"`` for ``engine``: ``"auto"`` is native when libsmsh is
+    found with its frame decode (:mod:`~spectramesh.codec.native`), else python.
+
+    Raises
+    ------
+    UsageError
+        An unknown engine, or ``"native"`` when libsmsh is not available (the message
+        says how to build it: ``make native``).
+    """
+    if engine not in ENGINES:
+        raise UsageError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if engine == "python":
+        return engine
+    why = native.why_unavailable()
+    if why is None:
+        return "native"
+    if engine == "native":
+        raise UsageError(f"the native decoder is not available: {why}")
+    return "python"
 
 
 def encode(animation: Animation, *, progress: bool = False, stats: dict | None = None,
@@ -80,8 +107,8 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
 
 def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool = False,
            workers: int | None = None, limits: DecodeLimits | None = None,
-           max_vertices: int | None = None, max_memory: int | str | None = None
-           ) -> Animation:
+           max_vertices: int | None = None, max_memory: int | str | None = None,
+           engine: str = "python") -> Animation:
     """Decompress a ``.smsh`` stream, or only some of its frames.
 
     Parameters
@@ -105,6 +132,12 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
         Replace these fields of ``limits``; ``max_memory`` in bytes or as a size
         (``"8G"``), and raising it raises the vertices x bases and frames x vertices
         limits with it.
+    engine : {"python", "auto", "native"}
+        The decoder: this package's (default: the reference, bit for bit the same on
+        every machine), libsmsh (``native/``, built with ``make native``: the same faces,
+        positions within 1e-6 of the bounding-box diagonal, the same errors, several
+        times faster; ``progress`` and ``workers`` do not apply), or libsmsh when it is
+        found (:func:`resolve_engine`).
 
     Returns
     -------
@@ -122,6 +155,8 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
         version, or otherwise not one this library writes.
     """
     lim = resolve_limits(limits, max_vertices=max_vertices, max_memory=max_memory)
+    if resolve_engine(engine) == "native":
+        return native.decode(data, frames=frames, limits=lim)
     if is_ghost_stream(data):  # the multi-resolution scheme (codec/ghost/)
         return decode_ghost(data, frames=frames, progress=progress, workers=workers,
                             limits=lim)
@@ -131,8 +166,8 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
 
 def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
                   max_states: int = 1, limits: DecodeLimits | None = None,
-                  max_vertices: int | None = None, max_memory: int | str | None = None
-                  ) -> Iterator[tuple[int, np.ndarray]]:
+                  max_vertices: int | None = None, max_memory: int | str | None = None,
+                  engine: str = "python") -> Iterator[tuple[int, np.ndarray]]:
     """Yield decoded frames one at a time, in order, for streaming playback.
 
     Memory stays bounded by ``max_states`` clusters' decoding state (a basis, its
@@ -152,6 +187,9 @@ def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
     limits, max_vertices, max_memory : optional
         As for :func:`decode` (the memory estimate counts ``max_states`` states and
         one frame at a time).
+    engine : {"python", "auto", "native"}
+        As for :func:`decode` (libsmsh keeps one cluster's state: ``max_states`` does
+        not apply).
 
     Yields
     ------
@@ -161,6 +199,9 @@ def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
         Its decoded positions, in the caller's vertex order.
     """
     lim = resolve_limits(limits, max_vertices=max_vertices, max_memory=max_memory)
+    if resolve_engine(engine) == "native":
+        yield from native.decode_frames(data, frames, limits=lim)
+        return
     if is_ghost_stream(data):
         yield from decode_ghost_frames(data, frames, max_states=max_states, limits=lim)
         return
