@@ -175,7 +175,7 @@ def test_default_output_names_and_no_overwrite(tmp_path, walk, anim, capsys):
     assert main(["-q", "encode", str(walk), *ENCODE, "-f"]) == 0
     assert stream.read_bytes() == data
     walk.unlink()
-    assert main(["-q", "decode", str(stream)]) == 0  # walk.smsh -> walk.npz
+    assert main(["-q", "decode", str(stream), "--engine", "python"]) == 0  # -> walk.npz
     np.testing.assert_allclose(io.read(walk).vertices, spectramesh.decode(data).vertices,
                                rtol=0, atol=0)
     assert main(["-q", "decode", str(stream), "--format", "glb"]) == 0
@@ -207,8 +207,8 @@ def test_stdin_stdout_round_trip_through_a_pipe(tmp_path, walk, anim):
     with open(walk, "rb") as src, open(tmp_path / "back.npz", "wb") as dst:
         enc = subprocess.Popen([*cmd, "encode", "-", *ENCODE], stdin=src,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        dec = subprocess.Popen([*cmd, "decode", "-"], stdin=enc.stdout, stdout=dst,
-                               stderr=subprocess.PIPE)
+        dec = subprocess.Popen([*cmd, "decode", "-", "--engine", "python"], stdin=enc.stdout,
+                               stdout=dst, stderr=subprocess.PIPE)
         enc.stdout.close()  # the decoder holds the read end alone
         _, dec_err = dec.communicate(timeout=300)
         _, enc_err = enc.communicate(timeout=300)
