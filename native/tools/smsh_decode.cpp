@@ -788,6 +788,19 @@ int decode_to_file(const DecodeOptions &o) {
 
 }  // namespace
 
+// What argparse takes for an option rather than a value: a word starting with '-' that
+// is not a negative number (-3, -.5); "-" alone is a value (stdin).
+bool looks_like_option(const std::string &w) {
+    if (w.size() < 2 || w[0] != '-') return false;
+    size_t i = 1, digits = 0, dots = 0;
+    for (; i < w.size(); ++i) {
+        if (w[i] >= '0' && w[i] <= '9') ++digits;
+        else if (w[i] == '.' && !dots) ++dots;
+        else return true;
+    }
+    return digits == 0 || (dots && w.back() == '.');
+}
+
 int main(int argc, char **argv) {
     bool want_info = false, pretty = false;
     std::string faces_out;  // --faces (slice: CONNECTIVITY)
@@ -806,7 +819,9 @@ int main(int argc, char **argv) {
         auto takes_value = [&](const char *name) {
             if (a != name) return false;
             if (!inline_value) {
-                if (i + 1 >= argc) {
+                // argparse: a next word that looks like an option (not a negative number
+                // such as -3) is no value: `--frames=-3:`, not `--frames -3:`
+                if (i + 1 >= argc || looks_like_option(argv[i + 1])) {
                     missing = true;
                     return true;
                 }

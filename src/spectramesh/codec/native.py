@@ -159,7 +159,7 @@ def _library_or_reason() -> ctypes.CDLL | str:
     if path is None:
         env = os.environ.get(ENV)
         if env:
-            return f"{ENV}={env} is not a file"
+            return f"{ENV}={env} is not a file; {BUILD_HINT}"
         return f"libsmsh is not built ({SOURCE_BUILD} absent); {BUILD_HINT}"
     return _load(str(path))
 
