@@ -27,8 +27,18 @@ import sys
 import numpy as np
 import pytest
 
-from native_lib import FIXTURES, LIB, ROOT, load_library, requires_lib
+from native_lib import (
+    FIXTURES,
+    LIB,
+    ROOT,
+    flipped,
+    load_library,
+    requires_lib,
+    section_of,
+    with_section,
+)
 from spectramesh import errors, io
+from spectramesh.bitstream import SectionTag
 from spectramesh.cli.commands import main
 from spectramesh.codec import decode, decode_frames, encode
 from spectramesh.codec import native as nat
@@ -222,7 +232,8 @@ def _same_refusal(native, data: bytes, what: str) -> str:
     py = _python(data)
     nt = _native(native, data)
     if isinstance(py, str) or isinstance(nt, str):
-        assert nt == py, f"{what}: python {py}, native {nt}"
+        said = [x if isinstance(x, str) else "decoded" for x in (py, nt)]
+        assert nt == py, f"{what}: python {said[0]}, native {said[1]}"
         outcome = py
     else:
         np.testing.assert_array_equal(nt.faces, py.faces)
@@ -252,6 +263,30 @@ def test_every_truncated_prefix_is_refused_alike(name, corpus, native, tmp_path)
             assert res.returncode == _exit_code(got), (n, res.stderr)
             assert res.stderr.decode().split(": ")[2] == got
             assert not (tmp_path / "x.f64").exists()
+
+
+@requires_lib
+@requires_frames
+@pytest.mark.parametrize("name", ["predictive", "spectral_pca", "vertex_pca",
+                                  "isolated_metadata"])
+def test_damaged_payloads_behind_valid_crcs_are_judged_alike(name, corpus, native):
+    """What the frame decode itself reads (connectivity, key-frames, motion,
+    coefficients) cut short and bit-flipped with the CRC re-sealed: the same error class,
+    or positions that agree."""
+    data = corpus[name]
+    rng = np.random.default_rng(7)
+    outcomes = set()
+    for tag in (SectionTag.CONNECTIVITY, SectionTag.KEYFRAMES, SectionTag.MOTION,
+                SectionTag.COEFFICIENTS):
+        payload, off = section_of(data, tag)
+        for n in sorted({0, 1, len(payload) // 2, max(0, len(payload) - 1)}):
+            outcomes.add(_same_refusal(native, with_section(data, tag, payload[:n]),
+                                       f"{tag.name} cut at {n}"))
+        for i in rng.choice(len(payload), size=min(len(payload), 6), replace=False):
+            bit = int(rng.integers(8))
+            outcomes.add(_same_refusal(native, flipped(data, off, len(payload), int(i), bit),
+                                       f"{tag.name} byte {i} bit {bit}"))
+    assert outcomes - {"ok"}, outcomes
 
 
 @requires_lib
