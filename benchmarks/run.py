@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from bench_native import native_section, run_native  # the native section (issue 21)
+
 from spectramesh.runtime.parallel import child_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -713,13 +715,14 @@ def _load(name: str, default):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sections", nargs="*",
-                    default=["eigen", "codec", "tools", "rd", "dask", "big"],
-                    choices=["eigen", "codec", "tools", "rd", "dask", "big", "none"],
+                    default=["eigen", "codec", "tools", "rd", "dask", "big", "native"],
+                    choices=["eigen", "codec", "tools", "rd", "dask", "big", "native",
+                             "none"],
                     help="sections to run now; the page is rendered from the stored "
                          "results of every section (docs/bench/)")
     ap.add_argument("--only", nargs="*",
                     help="sequence names to run (codec section), or run labels and 'basis' "
-                    "(big section)")
+                    "(big section), or run labels (native section; 'tiny' needs no data)")
     ap.add_argument("--quick", action="store_true", help="rd: a few points per codec")
     ap.add_argument("--rd-codecs", nargs="*",
                     help="rd: re-measure only these codecs, keeping the stored rows of the "
@@ -801,6 +804,14 @@ def main(argv=None) -> int:
         _store("big.json", {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                             "machine": machine(), "version": __version__, "rows": rows,
                             "basis": basis})
+    if "native" in run:
+        rows = run_native(DATA, args.only)
+        if args.only:  # keep the stored rows of the runs not named
+            fresh = {r["label"] for r in rows}
+            rows += [r for r in _load("native.json", {"rows": []})["rows"]
+                     if r["label"] not in fresh]
+        _store("native.json", {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                               "machine": machine(), "version": __version__, "rows": rows})
     if "dask" in run:
         d = run_dask()
         if d:
@@ -914,6 +925,7 @@ def main(argv=None) -> int:
             *basis_table(big["basis"]),
             "",
         ]
+    text += native_section(_load("native.json", None))
     if dask:
         text += [
             "## Many clips on Dask",
