@@ -409,13 +409,13 @@ def decode(data, *, frames=None, limits: DecodeLimits | None = None,
         if sel.size == 0:
             raise errors.UsageError("no frame selected")
         _check_decode_limits(s, lim, sel, streaming=False)
+        faces = s.faces()  # first, as the Python Decoder: a damaged CONNECTIVITY says so
         want = np.unique(sel)
         out = np.empty((want.size, s.n_vertices, 3))
         at = 0
         for first, count in s.runs(want):
             out[at:at + count] = s.frames(first, count)
             at += count
-        faces = s.faces()
         times = s.times
         X = out if np.array_equal(want, sel) else out[np.searchsorted(want, sel)]
         _check_finite(X, s.is_ghost)
