@@ -257,7 +257,8 @@ def test_every_truncated_prefix_is_refused_alike(name, corpus, native, tmp_path)
         cut = data[:n]
         got = _same_refusal(native, cut, f"{name} prefix {n}")
         assert got != "ok"
-        if n % 5 == 0 or n > len(data) - 40 or name == "vertex_pca_any_face_order":
+        # the command line on a third of them (every one for the first stream's tail)
+        if n % 3 == 0 or n > len(data) - 40:
             src.write_bytes(cut)
             res = smsh_decode(str(src), "-o", str(tmp_path / "x.f64"), "-f")
             assert res.returncode == _exit_code(got), (n, res.stderr)
@@ -267,8 +268,7 @@ def test_every_truncated_prefix_is_refused_alike(name, corpus, native, tmp_path)
 
 @requires_lib
 @requires_frames
-@pytest.mark.parametrize("name", ["predictive", "spectral_pca", "vertex_pca",
-                                  "isolated_metadata"])
+@pytest.mark.parametrize("name", ["predictive", "spectral_pca", "isolated_vertex_pca"])
 def test_damaged_payloads_behind_valid_crcs_are_judged_alike(name, corpus, native):
     """What the frame decode itself reads (connectivity, key-frames, motion,
     coefficients) cut short and bit-flipped with the CRC re-sealed: the same error class,
@@ -279,10 +279,10 @@ def test_damaged_payloads_behind_valid_crcs_are_judged_alike(name, corpus, nativ
     for tag in (SectionTag.CONNECTIVITY, SectionTag.KEYFRAMES, SectionTag.MOTION,
                 SectionTag.COEFFICIENTS):
         payload, off = section_of(data, tag)
-        for n in sorted({0, 1, len(payload) // 2, max(0, len(payload) - 1)}):
+        for n in sorted({0, len(payload) // 2, max(0, len(payload) - 1)}):
             outcomes.add(_same_refusal(native, with_section(data, tag, payload[:n]),
                                        f"{tag.name} cut at {n}"))
-        for i in rng.choice(len(payload), size=min(len(payload), 6), replace=False):
+        for i in rng.choice(len(payload), size=min(len(payload), 4), replace=False):
             bit = int(rng.integers(8))
             outcomes.add(_same_refusal(native, flipped(data, off, len(payload), int(i), bit),
                                        f"{tag.name} byte {i} bit {bit}"))

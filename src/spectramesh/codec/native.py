@@ -428,23 +428,17 @@ def decode_frames(data, frames=None, *, limits: DecodeLimits | None = None,
                   ) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(index, (V,3) float64)`` frame by frame with libsmsh, as
     :func:`spectramesh.codec.decode_frames` does with one cluster state (libsmsh keeps
-    the last cluster's): memory one cluster's state and a run of frames."""
+    the last cluster's): memory one cluster's state and one frame."""
     lim = resolve_limits(limits, max_vertices=max_vertices, max_memory=max_memory)
     with NativeStream(data) as s:
         sel = frame_selection(frames, s.n_frames)
         _check_decode_limits(s, lim, sel, streaming=True)
-        labels = s.labels
-        i = 0
-        while i < sel.size:  # runs of consecutive frames of one cluster, in the order asked
-            j = i + 1
-            while (j < sel.size and j - i < 16 and sel[j] == sel[j - 1] + 1
-                   and labels[sel[j]] == labels[sel[i]]):
-                j += 1
-            X = s.frames(int(sel[i]), j - i)
+        if sel.size:
+            s.faces()  # first, as the Python Decoder
+        for f in sel.tolist():  # one frame per call: the handle keeps the cluster's state
+            X = s.frames(f, 1)[0]
             _check_finite(X, s.is_ghost)
-            for k in range(j - i):
-                yield int(sel[i + k]), X[k]
-            i = j
+            yield f, X
 
 
 def _check_finite(X: np.ndarray, ghost: bool) -> None:
