@@ -45,6 +45,12 @@ inline double npmax(double a, double b) {
 
 inline double dot3(const Vec3 &a, const Vec3 &b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 
+// numpy's einsum("ij,ij->i") on 3-vectors (laplacian.py's dots and squared lengths): it
+// pairs the products as (x0 y0 + x2 y2) + x1 y1 (numpy 2.x, SSE2 lanes). Only rounding.
+inline double dot_einsum(const Vec3 &a, const Vec3 &b) {
+    return (a[0] * b[0] + a[2] * b[2]) + a[1] * b[1];
+}
+
 // gradients.py cross: one product minus one product per component.
 inline Vec3 cross3(const Vec3 &a, const Vec3 &b) {
     return Vec3(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]);
@@ -113,12 +119,12 @@ CotTerms cot_terms(const Positions &X, const uint32_t *f) {
     const Vec3 p0 = row(X, f[0]), p1 = row(X, f[1]), p2 = row(X, f[2]);
     const Vec3 e0 = p2 - p1, e1 = p0 - p2, e2 = p1 - p0;
     CotTerms c;
-    c.dots[0] = -dot3(e1, e2);
-    c.dots[1] = -dot3(e2, e0);
-    c.dots[2] = -dot3(e0, e1);
-    c.sq[0] = dot3(e0, e0);
-    c.sq[1] = dot3(e1, e1);
-    c.sq[2] = dot3(e2, e2);
+    c.dots[0] = -dot_einsum(e1, e2);
+    c.dots[1] = -dot_einsum(e2, e0);
+    c.dots[2] = -dot_einsum(e0, e1);
+    c.sq[0] = dot_einsum(e0, e0);
+    c.sq[1] = dot_einsum(e1, e1);
+    c.sq[2] = dot_einsum(e2, e2);
     const Vec3 N = cross3(p1 - p0, p2 - p0);
     c.dbl = std::sqrt(dot3(N, N));
     const double floor = npmax(COT_EPS * npmax(npmax(c.sq[0], c.sq[1]), c.sq[2]), DBL_MIN);

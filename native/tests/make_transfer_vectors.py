@@ -13,11 +13,17 @@ f64, 'i': i64), u64 count, count little-endian values``; shapes are implied (pos
 are V x 3 row-major, faces T x 3). Rerun (from the repository root) only to add vectors:
 
     PYTHONPATH=src .venv/bin/python native/tests/make_transfer_vectors.py
+
+``--bench DIR`` instead writes the timing vectors (not committed) of samba (frame 0 as
+the key-frame, about 10k vertices, from ../shared/data/samba/samba.npz) to DIR, for
+``SMSH_TRANSFER_BENCH=DIR native/build/smsh_tests --gtest_filter='TransferTiming*'``.
 """
 
 from __future__ import annotations
 
 import struct
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +38,7 @@ from spectramesh.transfer.detail import DetailTransfer
 OUT = Path(__file__).resolve().parent / "data"
 
 
-def write(name: str, arrays: dict) -> None:
+def write(name: str, arrays: dict, where: Path | None = None) -> None:
     out = bytearray()
     for key, val in arrays.items():
         a = np.asarray(val)
@@ -40,7 +46,7 @@ def write(name: str, arrays: dict) -> None:
         data = a.astype("<f8" if kind == b"f" else "<i8").ravel().tobytes()
         out += struct.pack("<I", len(key)) + key.encode() + kind + struct.pack("<Q", a.size)
         out += data
-    path = OUT / f"transfer_{name}.bin"
+    path = (where or OUT) / f"transfer_{name}.bin"
     path.write_bytes(bytes(out))
     print(path.name, len(out))
 
@@ -146,7 +152,44 @@ def detail_vector(name, K, F, n_ghost: int, seed: int) -> None:
     write(name, arrays)
 
 
+def bench(out: Path) -> None:
+    """samba: one deformation transfer and one detail transfer, timed in Python too."""
+    d = np.load(Path(__file__).resolve().parents[3] / "shared/data/samba/samba.npz")
+    X, F = d["vertices"], d["faces"].astype(np.int64)
+    K = X[0]
+    S0 = smooth(K, F)
+    P = S0 + (X[40] - X[0])  # the source moved as the animation
+    t0 = time.perf_counter()
+    dt = DeformationTransfer(K, F, S0)
+    t1 = time.perf_counter()
+    XP = dt.transfer(P)
+    t2 = time.perf_counter()
+    print(f"python DT: setup {t1 - t0:.3f} s, frame {1e3 * (t2 - t1):.1f} ms")
+    write("bench_dt", {"K": K, "faces": F, "S0": S0, "n": [1], "P0": P, "X0": XP}, out)
+    dec = qem_decimation(K, F, 1000)
+    kept, Fg = dec.kept, dec.faces
+    t0 = time.perf_counter()
+    corr = ghost_correspondence(K, F, kept, Fg)
+    t1 = time.perf_counter()
+    R = K[kept]
+    dtr = DetailTransfer(K, F, kept, Fg, corr, reimpose=True, rest=R)
+    t2 = time.perf_counter()
+    G = X[40][kept]
+    XG = dtr.transfer(G)
+    t3 = time.perf_counter()
+    print(f"python detail: correspondence {t1 - t0:.3f} s, setup {t2 - t1:.3f} s, "
+          f"frame {1e3 * (t3 - t2):.1f} ms")
+    Pc = corr.P.tocoo()
+    write("bench_detail", {"K": K, "faces": F, "kept": kept, "ghost_faces": Fg,
+                           "P_i": Pc.row, "P_j": Pc.col, "P_v": Pc.data,
+                           "gt": corr.face_triangle, "R": R, "n": [1], "G0": G, "X0_1": XG},
+          out)
+
+
 def main() -> None:
+    if len(sys.argv) == 3 and sys.argv[1] == "--bench":
+        bench(Path(sys.argv[2]))
+        return
     OUT.mkdir(exist_ok=True)
     Vs, Fs = bumpy_sphere(2)
     Vx, Fx = special_mesh()

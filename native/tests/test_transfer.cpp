@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <functional>
@@ -40,8 +41,8 @@ struct Arrays {
     }
 };
 
-Arrays load(const std::string &name) {
-    std::ifstream in(std::string(SMSH_TEST_DATA) + "/transfer_" + name + ".bin", std::ios::binary);
+Arrays load(const std::string &name, const std::string &dir = SMSH_TEST_DATA) {
+    std::ifstream in(dir + "/transfer_" + name + ".bin", std::ios::binary);
     std::vector<char> b((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     EXPECT_FALSE(b.empty()) << name;
     Arrays a;
@@ -321,6 +322,70 @@ TEST(TransferDetail, Defences) {
     DetailTransfer plain(K, F, kept, Fg, map, false);
     plain.set_rest(R);
     EXPECT_LT(rel_error(plain.apply(R), K, diagonal(K)), 1e-9);
+}
+
+// ------------------------------------------------------------- timing (opt-in)
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// SMSH_TRANSFER_BENCH=DIR: the samba vectors of make_transfer_vectors.py --bench DIR.
+TEST(TransferTiming, Samba) {
+    const char *dir = std::getenv("SMSH_TRANSFER_BENCH");
+    if (!dir) GTEST_SKIP() << "set SMSH_TRANSFER_BENCH (make_transfer_vectors.py --bench DIR)";
+    using clock = std::chrono::steady_clock;
+    {
+        const Arrays a = load("bench_dt", dir);
+        const Positions K = a.pos("K"), S0 = a.pos("S0"), P = a.pos("P0"), want = a.pos("X0");
+        const auto F = a.u32("faces");
+        auto t0 = clock::now();
+        const auto S = stiffness(K, F);
+        const double ts = seconds_since(t0);
+        t0 = clock::now();
+        const auto m = lumped_mass(K, F, MASS_VORONOI);
+        const double tm = seconds_since(t0);
+        t0 = clock::now();
+        DeformationTransfer dt(K, F);
+        const double tc = seconds_since(t0);
+        t0 = clock::now();
+        dt.set_source(S0);
+        const double tsrc = seconds_since(t0);
+        Positions X;
+        const int reps = 20;
+        t0 = clock::now();
+        for (int r = 0; r < reps; ++r) X = dt.apply(P);
+        const double tf = seconds_since(t0) / reps;
+        const double err = rel_error(X, want, diagonal(K));
+        std::printf("[ samba %lld v, %zu f ] stiffness %.1f ms, mass %.1f ms; DT: factor %.1f ms, "
+                    "set_source %.1f ms, frame %.2f ms; max |C++ - Python| = %.3g of the "
+                    "diagonal\n", (long long)K.rows(), F.size() / 3, 1e3 * ts, 1e3 * tm,
+                    1e3 * tc, 1e3 * tsrc, 1e3 * tf, err);
+        EXPECT_LT(err, 1e-9);
+        EXPECT_GT(S.nonZeros() + m.size(), 0);
+    }
+    {
+        const Arrays a = load("bench_detail", dir);
+        const Positions K = a.pos("K"), R = a.pos("R"), G = a.pos("G0"), want = a.pos("X0_1");
+        const auto F = a.u32("faces"), kept = a.u32("kept"), Fg = a.u32("ghost_faces");
+        const GhostMap map = ghost_map(a, K.rows(), Eigen::Index(kept.size()));
+        auto t0 = clock::now();
+        DetailTransfer dt(K, F, kept, Fg, map, true);
+        const double tc = seconds_since(t0);
+        t0 = clock::now();
+        dt.set_rest(R);
+        const double tr = seconds_since(t0);
+        Positions X;
+        const int reps = 20;
+        t0 = clock::now();
+        for (int r = 0; r < reps; ++r) X = dt.apply(G);
+        const double tf = seconds_since(t0) / reps;
+        const double err = rel_error(X, want, diagonal(K));
+        std::printf("[ samba, ghost of %zu ] detail: factor %.1f ms, set_rest %.1f ms, frame "
+                    "%.2f ms; max |C++ - Python| = %.3g of the diagonal\n", kept.size(), 1e3 * tc,
+                    1e3 * tr, 1e3 * tf, err);
+        EXPECT_LT(err, 1e-9);
+    }
 }
 
 }  // namespace
