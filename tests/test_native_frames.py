@@ -257,7 +257,7 @@ def test_every_truncated_prefix_is_refused_alike(name, corpus, native, tmp_path)
         cut = data[:n]
         got = _same_refusal(native, cut, f"{name} prefix {n}")
         assert got != "ok"
-        # the command line on a third of them (every one for the first stream's tail)
+        # the command line on a third of them and on each of the last 40
         if n % 3 == 0 or n > len(data) - 40:
             src.write_bytes(cut)
             res = smsh_decode(str(src), "-o", str(tmp_path / "x.f64"), "-f")
