@@ -136,7 +136,7 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
         The decoder: this package's (default: the reference, bit for bit the same on
         every machine), libsmsh (``native/``, built with ``make native``: the same faces,
         positions within 1e-6 of the bounding-box diagonal, the same errors, several
-        times faster; ``progress`` and ``workers`` do not apply), or libsmsh when it is
+        times faster; one thread: ``workers`` does not apply), or libsmsh when it is
         found (:func:`resolve_engine`).
 
     Returns
@@ -156,7 +156,7 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
     """
     lim = resolve_limits(limits, max_vertices=max_vertices, max_memory=max_memory)
     if resolve_engine(engine) == "native":
-        return native.decode(data, frames=frames, limits=lim)
+        return native.decode(data, frames=frames, progress=progress, limits=lim)
     if is_ghost_stream(data):  # the multi-resolution scheme (codec/ghost/)
         return decode_ghost(data, frames=frames, progress=progress, workers=workers,
                             limits=lim)

@@ -31,6 +31,7 @@ import numpy as np
 
 from .. import errors
 from ..animation import Animation
+from ..runtime.parallel import progress_bar
 from .decoder import frame_selection
 from .limits import DecodeLimits, check_ghost_limits, check_limits, resolve_limits
 
@@ -392,11 +393,12 @@ def _check_decode_limits(s: NativeStream, lim: DecodeLimits, sel: np.ndarray, *,
                  inner_sel, 1, streaming=streaming)
 
 
-def decode(data, *, frames=None, limits: DecodeLimits | None = None,
+def decode(data, *, frames=None, progress=False, limits: DecodeLimits | None = None,
            max_vertices: int | None = None, max_memory: int | str | None = None
            ) -> Animation:
     """Decode a stream with libsmsh: :func:`spectramesh.codec.decode`'s parameters (but
-    ``progress`` and ``workers``), result and errors.
+    ``workers``: one thread), result and errors; ``progress`` counts the clusters as they
+    are done.
 
     Raises
     ------
@@ -412,10 +414,18 @@ def decode(data, *, frames=None, limits: DecodeLimits | None = None,
         faces = s.faces()  # first, as the Python Decoder: a damaged CONNECTIVITY says so
         want = np.unique(sel)
         out = np.empty((want.size, s.n_vertices, 3))
+        runs = list(s.runs(want))
+        labels = s.labels
+        last = {int(labels[f]): i for i, (f, _) in enumerate(runs)}  # a cluster's last run
+        bar = progress_bar(progress, "decode", len(last))
         at = 0
-        for first, count in s.runs(want):
+        for i, (first, count) in enumerate(runs):
             out[at:at + count] = s.frames(first, count)
             at += count
+            if bar and last[int(labels[first])] == i:
+                bar.update()
+        if bar:
+            bar.close()
         times = s.times
         X = out if np.array_equal(want, sel) else out[np.searchsorted(want, sel)]
         _check_finite(X, s.is_ghost)
