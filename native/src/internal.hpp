@@ -181,6 +181,8 @@ struct Ghost {
     int flags = 0;
     uint64_t g = 0;
     std::vector<uint64_t> details;
+    std::vector<uint32_t> kept;    // ghost vertex i is full vertex kept[i]
+    std::vector<uint16_t> dlabels; // detail key-frame of each frame
     Bytes keyframes, inner;
     uint64_t keyframes_at = 0, inner_at = 0;
     std::vector<std::pair<std::string, uint64_t>> sizes;

@@ -445,6 +445,7 @@ Ghost parse_ghost(Bytes data, Container c) {
         if (step >= p.vertices || kept + step >= p.vertices) outside = true;
         if (outside) break;
         kept += step;
+        g.kept.push_back(uint32_t(kept));
     }
     if (outside) fail(SMSH_ERR_CORRUPT, "ghost vertex outside the mesh", "GHOST", int64_t(at_k));
     at = r.pos();
@@ -467,6 +468,7 @@ Ghost parse_ghost(Bytes data, Container c) {
     for (uint64_t d = 0; d < D; ++d)
         if (uint64_t(labels[size_t(g.details[d])]) != d)
             fail(SMSH_ERR_CORRUPT, "a detail key-frame's frame belongs to another one", "GHOST", int64_t(at_l));
+    g.dlabels.assign(labels.begin(), labels.end());
     g.keyframes = r.blob("detail key-frames");
     g.keyframes_at = r.offset() - g.keyframes.size;
     g.inner = r.blob("inner stream");
