@@ -34,6 +34,11 @@ __all__ = ["Correspondence", "closest_points_on_triangles", "ghost_correspondenc
 #: Points projected per batch (bounds the candidate temporaries).
 BATCH = 16384
 
+#: Ties: distances within ``TIE_RTOL * l`` (squared distances within ``TIE_RTOL * l**2``),
+#: ``l**2`` the mean squared ghost edge length, count as equal (docs/format.md, "Ghost
+#: correspondence").
+TIE_RTOL = 1e-10
+
 
 def closest_points_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray,
                                 c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -100,16 +105,65 @@ class Correspondence:
     anchor: np.ndarray
 
 
-def _edge_graph(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
+def _edges(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct undirected edges ``(e, 2)`` (``a < b``, sorted) of ``F`` and their
+    lengths ``max(|V_a - V_b|, DBL_MIN)`` (a zero length still connects: Dijkstra treats
+    explicit zeros as absent)."""
     n = V.shape[0]
     e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     key = np.unique(e[:, 0] * n + e[:, 1])
     e = np.c_[key // n, key % n]
-    w = np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1)
-    # a zero-length edge still connects (Dijkstra treats explicit zeros as absent)
-    w = np.maximum(w, np.finfo(np.float64).tiny)
-    return sp.csr_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
-                         shape=(n, n))
+    d = V[e[:, 0]] - V[e[:, 1]]
+    w = np.sqrt((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2])
+    return e, np.maximum(w, np.finfo(np.float64).tiny)
+
+
+def tie_tolerances(Vg: np.ndarray, Fg: np.ndarray) -> tuple[float, float]:
+    """``(tau1, tau2)``: within ``tau1`` two distances, within ``tau2`` two squared
+    distances, count as equal. ``1e-10 * l`` and ``1e-10 * l**2``, with ``l**2`` the mean
+    over the ghost faces and their three edges of the squared edge length."""
+    if not Fg.size:
+        return 0.0, 0.0
+    T = Vg[Fg]
+    E = np.concatenate([T[:, 1] - T[:, 0], T[:, 2] - T[:, 1], T[:, 0] - T[:, 2]])
+    l2 = float(np.mean(np.einsum("ij,ij->i", E, E)))
+    return TIE_RTOL * float(np.sqrt(l2)), TIE_RTOL * l2
+
+
+def _anchors(V: np.ndarray, F: np.ndarray, sources: np.ndarray, source_label: np.ndarray,
+             tau1: float) -> np.ndarray:
+    """Each vertex's anchor (a ghost label, ``-1``: no source reaches it): the lowest
+    label among the sources from which it is reachable along tight edges (see
+    :func:`ghost_correspondence`)."""
+    n = V.shape[0]
+    anchor = np.full(n, -1, dtype=np.int64)
+    if not sources.size or not F.size:
+        anchor[sources] = source_label
+        return anchor
+    e, w = _edges(V, F)
+    graph = sp.csr_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
+                          shape=(n, n))
+    # 1. exact distances: d(v) = min over paths of the floating-point sum from the source
+    d = dijkstra(graph, directed=False, indices=sources, min_only=True)
+    # 2. tight directed edges u -> v: fl(d(u) + len) <= fl(d(v) + tau1)
+    u = np.r_[e[:, 0], e[:, 1]]
+    v = np.r_[e[:, 1], e[:, 0]]
+    ww = np.r_[w, w]
+    with np.errstate(invalid="ignore"):
+        tight = np.isfinite(d[u]) & ((d[u] + ww) <= (d[v] + tau1))
+    u, v = u[tight], v[tight]
+    # 3. lowest source label reaching each vertex along tight edges: a Dijkstra from a
+    # super-source S with S -> s of weight 1 + label(s) (n + 1) and tight edges of weight
+    # 1 minimises the label first (a path has at most n - 1 tight edges)
+    S = n
+    rows = np.r_[np.full(sources.size, S), u]
+    cols = np.r_[sources, v]
+    vals = np.r_[1.0 + source_label.astype(np.float64) * (n + 1), np.ones(u.size)]
+    T = sp.csr_matrix((vals, (rows, cols)), shape=(n + 1, n + 1))
+    reach = dijkstra(T, directed=True, indices=S)[:n]
+    ok = np.isfinite(reach)
+    anchor[ok] = ((reach[ok] - 1.0) // (n + 1)).astype(np.int64)
+    return anchor
 
 
 def _candidates(Fg: np.ndarray, g: int) -> sp.csr_matrix:
@@ -124,9 +178,10 @@ def _candidates(Fg: np.ndarray, g: int) -> sp.csr_matrix:
 
 
 def _project(points: np.ndarray, anchors: np.ndarray, C: sp.csr_matrix, Vg: np.ndarray,
-             Fg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+             Fg: np.ndarray, tau2: float) -> tuple[np.ndarray, np.ndarray]:
     """Closest ghost triangle ``(k,)`` and barycentrics ``(k,3)`` of each point among the
-    candidates of its anchor; ties go to the lowest triangle index."""
+    candidates of its anchor: the lowest triangle index among those within ``tau2`` of
+    the smallest squared distance."""
     k = points.shape[0]
     tri = np.full(k, -1, dtype=np.int64)
     bary = np.zeros((k, 3))
@@ -147,12 +202,12 @@ def _project(points: np.ndarray, anchors: np.ndarray, C: sp.csr_matrix, Vg: np.n
         T = Fg[cand]
         w, d2 = closest_points_on_triangles(points[idx[owner]], Vg[T[:, 0]], Vg[T[:, 1]],
                                             Vg[T[:, 2]])
-        # per point: the smallest distance, then the lowest triangle index (candidates
-        # are grouped by point, each group in increasing triangle order)
+        # per point: the lowest triangle index within tau2 of the smallest distance
+        # (candidates are grouped by point, each group in increasing triangle order)
         starts = np.cumsum(cnt) - cnt
         has = cnt > 0
         dmin = np.minimum.reduceat(d2, starts[has])
-        hit = np.flatnonzero(d2 == np.repeat(dmin, cnt[has]))
+        hit = np.flatnonzero(d2 <= np.repeat(dmin + tau2, cnt[has]))
         _, pos = np.unique(owner[hit], return_index=True)
         best = hit[pos]
         tri[idx[has]] = cand[best]
@@ -161,21 +216,24 @@ def _project(points: np.ndarray, anchors: np.ndarray, C: sp.csr_matrix, Vg: np.n
 
 
 def _closest_of(points: np.ndarray, cand: np.ndarray, Vg: np.ndarray,
-                Fg: np.ndarray) -> np.ndarray:
+                Fg: np.ndarray, tau2: float) -> np.ndarray:
     """The closest of a few candidate ghost triangles ``cand (k, c)`` (``-1``: none) to
-    each point; ``-1`` where there is no candidate. Ties go to the first column."""
+    each point; ``-1`` where there is no candidate. The first column within ``tau2`` of
+    the smallest squared distance wins."""
     k, c = cand.shape
-    best = np.full(k, -1, dtype=np.int64)
-    dbest = np.full(k, np.inf)
+    D = np.full((k, c), np.inf)
     for j in range(c):
         t = cand[:, j]
         ok = t >= 0
         T = Fg[t[ok]]
-        _, d2 = closest_points_on_triangles(points[ok], Vg[T[:, 0]], Vg[T[:, 1]], Vg[T[:, 2]])
-        d = np.full(k, np.inf)
-        d[ok] = d2
-        better = d < dbest
-        best[better], dbest[better] = t[better], d[better]
+        _, D[ok, j] = closest_points_on_triangles(points[ok], Vg[T[:, 0]], Vg[T[:, 1]],
+                                                  Vg[T[:, 2]])
+    best = np.full(k, -1, dtype=np.int64)
+    has = (cand >= 0).any(axis=1)
+    if c and has.any():
+        Dh = D[has]
+        j = np.argmax(Dh <= Dh.min(axis=1, keepdims=True) + tau2, axis=1)
+        best[has] = cand[has][np.arange(j.size), j]
     return best
 
 
@@ -205,25 +263,24 @@ def ghost_correspondence(V: np.ndarray, F: np.ndarray, kept: np.ndarray,
     n, g = V.shape[0], kept.size
     if g == 0 or kept.min() < 0 or kept.max() >= n or np.any(np.diff(kept) <= 0):
         raise InputError("ghost vertices must be increasing indices of the full mesh")
+    if F.size and (F.min() < 0 or F.max() >= n):
+        raise InputError("full faces must index the full mesh's vertices")
+    if Fg.size and (Fg.min() < 0 or Fg.max() >= g):
+        raise InputError("ghost faces must index the ghost's vertices")
     Vg = V[kept]
     label = np.full(n, -1, dtype=np.int64)
     label[kept] = np.arange(g)
     on_tri = np.zeros(g, dtype=bool)
     if Fg.size:
         on_tri[Fg.ravel()] = True
+    tau1, tau2 = tie_tolerances(Vg, Fg)
     sources = kept[on_tri]
-    anchor = np.full(n, -1, dtype=np.int64)
-    if sources.size:
-        graph = _edge_graph(V, F)
-        dist, _, src = dijkstra(graph, directed=False, indices=sources, min_only=True,
-                                return_predecessors=True)
-        reach = np.isfinite(dist) & (src >= 0)
-        anchor[reach] = label[src[reach]]
+    anchor = _anchors(V, F, sources, label[sources], tau1)
     anchor[kept] = np.arange(g)  # a ghost vertex is its own anchor
 
     C = _candidates(Fg, g) if Fg.size else sp.csr_matrix((g, 0))
     free = np.flatnonzero(label < 0)
-    tri, bary = _project(V[free], anchor[free], C, Vg, Fg)
+    tri, bary = _project(V[free], anchor[free], C, Vg, Fg, tau2)
     rows = [kept, np.repeat(free[tri >= 0], 3)]
     cols = [np.arange(g), Fg[tri[tri >= 0]].ravel() if Fg.size else np.zeros(0, np.int64)]
     vals = [np.ones(g), bary[tri >= 0].ravel()]
@@ -244,5 +301,5 @@ def ghost_correspondence(V: np.ndarray, F: np.ndarray, kept: np.ndarray,
         order = np.argsort(Fg.ravel(), kind="stable")
         first[Fg.ravel()[order][::-1]] = (order // 3)[::-1]  # lowest ghost triangle on it
         vtri[kept] = first
-    ftri = _closest_of(V[F].mean(axis=1), vtri[F], Vg, Fg)
+    ftri = _closest_of(V[F].mean(axis=1), vtri[F], Vg, Fg, tau2)
     return Correspondence(P=P.tocsr(), face_triangle=ftri, anchor=anchor)
