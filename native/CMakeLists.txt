@@ -36,6 +36,8 @@ set_source_files_properties(src/motion.cpp src/keyframes.cpp PROPERTIES COMPILE_
 set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
                       CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 target_sources(smsh_objects PRIVATE src/coefficients.cpp)  # COEFFICIENTS (n-coef)
+target_sources(smsh_objects PRIVATE src/correspondence.cpp)  # ghost correspondence (n-ghost)
+set_source_files_properties(src/correspondence.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)  # n-ghost
 
 add_library(smsh SHARED $<TARGET_OBJECTS:smsh_objects>)
 target_include_directories(smsh PUBLIC include)
@@ -57,6 +59,7 @@ if(SMSH_TESTS)
   target_sources(smsh_tests PRIVATE $<TARGET_OBJECTS:smsh_objects>)
   target_sources(smsh_tests PRIVATE tests/test_coefficients.cpp)  # COEFFICIENTS (n-coef)
   target_sources(smsh_tests PRIVATE tests/test_wire.cpp)  # key-frames C API (n-wire)
+  target_sources(smsh_tests PRIVATE tests/test_correspondence.cpp)  # n-ghost
   target_include_directories(smsh_tests PRIVATE include src)
   target_link_libraries(smsh_tests PRIVATE GTest::gtest GTest::gtest_main Eigen3::Eigen)
   target_compile_definitions(smsh_tests PRIVATE

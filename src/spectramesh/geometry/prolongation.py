@@ -40,6 +40,12 @@ BATCH = 16384
 TIE_RTOL = 1e-10
 
 
+def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Row-wise dot products of ``(k,3)`` arrays in the spec's order,
+    ``(x0 y0 + x1 y1) + x2 y2`` (einsum's order is its own)."""
+    return (x[:, 0] * y[:, 0] + x[:, 1] * y[:, 1]) + x[:, 2] * y[:, 2]
+
+
 def closest_points_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray,
                                 c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return barycentric coordinates ``(k,3)`` and squared distances ``(k,)`` of the
@@ -49,14 +55,14 @@ def closest_points_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray,
     degenerate triangle gives its closest corner or edge point.
     """
     ab, ac, ap = b - a, c - a, p - a
-    d1 = np.einsum("ij,ij->i", ab, ap)
-    d2 = np.einsum("ij,ij->i", ac, ap)
+    d1 = _dot(ab, ap)
+    d2 = _dot(ac, ap)
     bp = p - b
-    d3 = np.einsum("ij,ij->i", ab, bp)
-    d4 = np.einsum("ij,ij->i", ac, bp)
+    d3 = _dot(ab, bp)
+    d4 = _dot(ac, bp)
     cp = p - c
-    d5 = np.einsum("ij,ij->i", ab, cp)
-    d6 = np.einsum("ij,ij->i", ac, cp)
+    d5 = _dot(ab, cp)
+    d6 = _dot(ac, cp)
     va = d3 * d6 - d5 * d4
     vb = d5 * d2 - d1 * d6
     vc = d1 * d4 - d3 * d2
@@ -80,7 +86,8 @@ def closest_points_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray,
     bad = ~np.isfinite(w).all(axis=1)  # 0/0 on a degenerate triangle's edge: corner a
     w[bad] = (1.0, 0.0, 0.0)
     q = w[:, :1] * a + w[:, 1:2] * b + w[:, 2:] * c
-    return w, np.einsum("ij,ij->i", q - p, q - p)
+    r = q - p
+    return w, _dot(r, r)
 
 
 @dataclass
@@ -126,7 +133,7 @@ def tie_tolerances(Vg: np.ndarray, Fg: np.ndarray) -> tuple[float, float]:
         return 0.0, 0.0
     T = Vg[Fg]
     E = np.concatenate([T[:, 1] - T[:, 0], T[:, 2] - T[:, 1], T[:, 0] - T[:, 2]])
-    l2 = float(np.mean(np.einsum("ij,ij->i", E, E)))
+    l2 = float(np.mean(_dot(E, E)))
     return TIE_RTOL * float(np.sqrt(l2)), TIE_RTOL * l2
 
 
@@ -145,12 +152,12 @@ def _anchors(V: np.ndarray, F: np.ndarray, sources: np.ndarray, source_label: np
                           shape=(n, n))
     # 1. exact distances: d(v) = min over paths of the floating-point sum from the source
     d = dijkstra(graph, directed=False, indices=sources, min_only=True)
-    # 2. tight directed edges u -> v: fl(d(u) + len) <= fl(d(v) + tau1)
+    # 2. tight directed edges u -> v: d(u), d(v) finite, fl(d(u) + len) <= fl(d(v) + tau1)
     u = np.r_[e[:, 0], e[:, 1]]
     v = np.r_[e[:, 1], e[:, 0]]
     ww = np.r_[w, w]
-    with np.errstate(invalid="ignore"):
-        tight = np.isfinite(d[u]) & ((d[u] + ww) <= (d[v] + tau1))
+    with np.errstate(invalid="ignore", over="ignore"):
+        tight = np.isfinite(d[u]) & np.isfinite(d[v]) & ((d[u] + ww) <= (d[v] + tau1))
     u, v = u[tight], v[tight]
     # 3. lowest source label reaching each vertex along tight edges: a Dijkstra from a
     # super-source S with S -> s of weight 1 + label(s) (n + 1) and tight edges of weight
