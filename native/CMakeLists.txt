@@ -38,6 +38,8 @@ set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
 target_sources(smsh_objects PRIVATE src/coefficients.cpp)  # COEFFICIENTS (n-coef)
 target_sources(smsh_objects PRIVATE src/basis.cpp)  # the canonical basis (lead)
 target_sources(smsh_objects PRIVATE src/transfer.cpp)  # stiffness, mass, transfers (n-dt)
+target_sources(smsh_objects PRIVATE src/correspondence.cpp)  # ghost correspondence (n-ghost)
+set_source_files_properties(src/correspondence.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)  # n-ghost
 
 add_library(smsh SHARED $<TARGET_OBJECTS:smsh_objects>)
 target_include_directories(smsh PUBLIC include)
@@ -61,6 +63,7 @@ if(SMSH_TESTS)
   target_sources(smsh_tests PRIVATE tests/test_wire.cpp)  # key-frames C API (n-wire)
   target_sources(smsh_tests PRIVATE tests/test_basis.cpp)  # the canonical basis (lead)
   target_sources(smsh_tests PRIVATE tests/test_transfer.cpp)  # n-dt
+  target_sources(smsh_tests PRIVATE tests/test_correspondence.cpp)  # n-ghost
   target_include_directories(smsh_tests PRIVATE include src)
   target_link_libraries(smsh_tests PRIVATE GTest::gtest GTest::gtest_main Eigen3::Eigen)
   target_compile_definitions(smsh_tests PRIVATE
