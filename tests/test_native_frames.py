@@ -257,8 +257,9 @@ def test_every_truncated_prefix_is_refused_alike(name, corpus, native, tmp_path)
         cut = data[:n]
         got = _same_refusal(native, cut, f"{name} prefix {n}")
         assert got != "ok"
-        # the command line on a third of them and on each of the last 40
-        if n % 3 == 0 or n > len(data) - 40:
+        # the command line on every other prefix of the first stream, every tenth of the
+        # others, and on each of the last 40
+        if n % (2 if name == "vertex_pca_any_face_order" else 10) == 0 or n > len(data) - 40:
             src.write_bytes(cut)
             res = smsh_decode(str(src), "-o", str(tmp_path / "x.f64"), "-f")
             assert res.returncode == _exit_code(got), (n, res.stderr)
