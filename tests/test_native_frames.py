@@ -398,3 +398,16 @@ def test_decode_help_stays_light_with_the_engine_option():
                          timeout=60)
     assert "--engine" in res.stdout
     assert res.stdout.strip().splitlines()[-1] == "False False"
+
+
+@pytest.mark.xfail(strict=True, raises=errors.InconsistentFramesError,
+                   reason="the Python ghost decode gives the inner decode's times (its "
+                   "frames and the detail key-frames' rest poses) to the selected frames "
+                   "(codec/ghost/decoder.py decode_ghost: times=inner.times); libsmsh gives "
+                   "times[frames]")
+def test_python_ghost_decode_of_some_frames_keeps_their_times():
+    a = _refined()
+    a = type(a)(a.vertices, a.faces, times=0.05 * np.arange(a.n_frames))
+    data = encode(a, workers=1, ghost=400, tool="vertex", pca_step=5e-4)
+    np.testing.assert_array_equal(decode(data, frames=slice(5, 7), engine="python").times,
+                                  a.times[5:7])
