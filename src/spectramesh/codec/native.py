@@ -23,7 +23,7 @@ import ctypes
 import ctypes.util
 import os
 from collections.abc import Iterator
-from functools import cache
+from functools import cache, cached_property
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -292,7 +292,7 @@ class NativeStream:
         self._check(self._so.smsh_frame_times(self._h, t.ctypes.data_as(_c_double_p), t.size))
         return t
 
-    @property
+    @cached_property
     def labels(self) -> np.ndarray:
         """The cluster of each frame ``(frames,)`` int64 (of the inner stream)."""
         f = self._so.smsh_frame_cluster
