@@ -355,7 +355,7 @@ def test_decode_frames_cli(tmp_path, bumpy):
     assert main(["-q", "encode", str(tmp_path / "a.npz"), "-o", str(tmp_path / "a.smsh"),
                  "--clusters", "2", "--bases", "40"]) == 0
     assert main(["-q", "decode", str(tmp_path / "a.smsh"), "-o", str(tmp_path / "p.npz"),
-                 "--frames", "3:7"]) == 0
+                 "--frames", "3:7", "--engine", "python"]) == 0
     part = io.read(tmp_path / "p.npz")
     full = spectramesh.decode((tmp_path / "a.smsh").read_bytes())
     np.testing.assert_allclose(part.vertices, full.vertices[3:7], rtol=0, atol=1e-12)
