@@ -36,7 +36,7 @@ set_source_files_properties(src/motion.cpp src/keyframes.cpp PROPERTIES COMPILE_
 set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
                       CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 target_sources(smsh_objects PRIVATE src/coefficients.cpp)  # COEFFICIENTS (n-coef)
-target_sources(smsh_objects PRIVATE src/basis.cpp)  # the canonical basis (lead)
+target_sources(smsh_objects PRIVATE src/basis.cpp src/frames.cpp)  # the canonical basis, the frames (lead)
 target_sources(smsh_objects PRIVATE src/transfer.cpp)  # stiffness, mass, transfers (n-dt)
 target_sources(smsh_objects PRIVATE src/correspondence.cpp)  # ghost correspondence (n-ghost)
 set_source_files_properties(src/correspondence.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)  # n-ghost

@@ -5,6 +5,8 @@
 #include "internal.hpp"
 #include "connectivity.hpp"  // slice: CONNECTIVITY (n-conn)
 #include "keys.hpp"  // n-keys
+#include "frames.hpp"  // vertex positions (lead)
+#include <memory>
 
 struct smsh_stream {
     std::vector<uint8_t> bytes;
@@ -13,6 +15,7 @@ struct smsh_stream {
     smsh::Ghost g;
     std::vector<std::pair<std::string, uint64_t>> budget;
     smsh_cost cost{};
+    std::unique_ptr<smsh::FrameDecoder> frames;  // built at the first frame decode, kept
 };
 
 namespace {
@@ -392,6 +395,45 @@ smsh_status smsh_keyframes(const smsh_stream *s, double *out, size_t n_values) {
                                         if (N) std::memcpy(out + size_t(j) * N, x, N * sizeof(double));
                                     });
     });
+}
+
+}  // extern "C"
+
+// vertex positions (lead)
+namespace {
+template <class T>
+smsh_status decode_frames(smsh_stream *s, uint32_t first, uint32_t count, T *out, size_t n_values,
+                          const char *fn) {
+    if (!s) return set_error(SMSH_ERR_INVALID_ARGUMENT, std::string(fn) + ": stream is NULL");
+    const uint64_t F = s->single.params.frames, V = smsh_vertices(s);
+    if (count == 0 || uint64_t(first) + count > F)
+        return set_error(SMSH_ERR_INVALID_ARGUMENT, std::string(fn) + ": frames " + std::to_string(first) + ".." +
+                                                        std::to_string(uint64_t(first) + count) +
+                                                        " are not a non-empty range of 0.." + std::to_string(F));
+    if (uint64_t(n_values) != uint64_t(count) * V * 3)
+        return set_error(SMSH_ERR_INVALID_ARGUMENT, std::string(fn) + ": n_values must be " +
+                                                        std::to_string(uint64_t(count) * V * 3));
+    if (!out) return set_error(SMSH_ERR_INVALID_ARGUMENT, std::string(fn) + ": out is NULL");
+    return guarded([&] {
+        if (!s->frames) s->frames = std::make_unique<smsh::FrameDecoder>(s->single, s->ghost ? &s->g : nullptr);
+        try {
+            s->frames->decode(first, count, out);
+        } catch (...) {
+            s->frames.reset();  // a defect leaves no half-built state behind
+            throw;
+        }
+    });
+}
+}  // namespace
+
+extern "C" {
+
+smsh_status smsh_decode_frames(smsh_stream *s, uint32_t first, uint32_t count, double *out, size_t n_values) {
+    return decode_frames(s, first, count, out, n_values, "smsh_decode_frames");
+}
+
+smsh_status smsh_decode_frames_f32(smsh_stream *s, uint32_t first, uint32_t count, float *out, size_t n_values) {
+    return decode_frames(s, first, count, out, n_values, "smsh_decode_frames_f32");
 }
 
 }  // extern "C"

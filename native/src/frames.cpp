@@ -68,9 +68,6 @@ void read_isolated_positions(const Section &sec, uint64_t F, std::vector<uint64_
         }
 }
 
-[[noreturn]] void invalid(const std::string &what, const std::string &section, int64_t offset) {
-    fail(SMSH_ERR_CORRUPT, "stream decodes to invalid data: " + what, section, offset);
-}
 
 // One cluster's decoding state: basis, coefficients, factored transfer.
 struct ClusterState {
