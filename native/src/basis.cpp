@@ -14,6 +14,7 @@
 #include "basis.hpp"
 
 #include <algorithm>
+#include <cstdlib>
 #include <cmath>
 #include <numeric>
 #include <string>
@@ -23,6 +24,16 @@
 #include <Spectra/SymEigsSolver.h>
 
 #include "internal.hpp"
+
+#ifdef SMSH_PROFILE
+#include <chrono>
+#include <cstdio>
+namespace { struct Prof { double t[8] = {0}; ~Prof() { std::fprintf(stderr, "factor %.3f count %.3f lanczos %.3f rr %.3f orient %.3f op %.3f\n", t[0], t[1], t[2], t[3], t[4], t[5]); } } g_prof;
+struct Tick { int i; std::chrono::steady_clock::time_point a = std::chrono::steady_clock::now(); ~Tick() { g_prof.t[i] += std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count(); } }; }
+#define PROF(i) Tick tick_##i{i}
+#else
+#define PROF(i)
+#endif
 
 namespace smsh {
 
@@ -34,7 +45,13 @@ using Eigen::VectorXd;
 
 constexpr double kClusterRtol = 1e-4;
 constexpr uint64_t kDenseMax = 600;  // active vertices solved densely
+#ifdef SMSH_PROFILE
+int64_t kSlice = std::getenv("SMSH_SLICE") ? std::atoi(std::getenv("SMSH_SLICE")) : 60;
+double kNcv = std::getenv("SMSH_NCV") ? std::atof(std::getenv("SMSH_NCV")) : 2.0;
+#else
 constexpr int64_t kSlice = 60;       // eigenpairs per slice (by Weyl's law)
+constexpr double kNcv = 2.0;
+#endif
 constexpr double kLanczosTol = 1e-12;
 
 [[noreturn]] void solver_failed(const std::string &what) {
@@ -99,6 +116,7 @@ void deflate(MatrixXd &Y, const MatrixXd &Z, const VectorXd &m) {
 // The spec's Rayleigh-Ritz step: pairs of the pencil on span(Y) off span(Z) (and off
 // span(prev), whose overlap with Y is at the level of the residuals: one pass).
 void rayleigh_ritz(const Problem &p, MatrixXd &Y, const MatrixXd *prev, VectorXd &lam) {
+    PROF(3);
     deflate(Y, p.Z, p.m);
     deflate(Y, p.Z, p.m);
     if (prev && prev->cols()) deflate(Y, *prev, p.m);
@@ -193,7 +211,10 @@ class Pencil {
         solver_failed("could not factor S - y M near y = " + std::to_string(y));
     }
 
-    int64_t count(double &y) { return factor(y, count_); }
+    int64_t count(double &y) {
+        PROF(1);
+        return factor(y, count_);
+    }
 
   private:
     bool analyzed(const Factor &f) {
@@ -235,6 +256,7 @@ struct SliceOp {
     Eigen::Index rows() const { return n; }
     Eigen::Index cols() const { return n; }
     void perform_op(const double *x, double *y) const {
+        PROF(5);
         Eigen::Map<const VectorXd> in(x, n);
         VectorXd t = in;
         if (Q->cols()) t.noalias() -= *Q * (Q->transpose() * t);
@@ -282,7 +304,10 @@ class Slicer {
         const bool first = found == 0;
         double sigma = 0.5 * (a_ + b);
         Factor f;
-        pencil_.factor(sigma, f);
+        {
+            PROF(0);
+            pencil_.factor(sigma, f);
+        }
         // the pairs in [a, b): Nb - Na of them (the first slice: above the null space)
         int64_t cnt = Nb - (first ? nc : Na_);
         VectorXd lam;
@@ -377,7 +402,8 @@ class Slicer {
         Eigen::Index nev = Eigen::Index(want + std::max<int64_t>(8, want / 4));
         nev = std::min(nev, room - 2);
         if (nev < want) solver_failed("the problem is too small for a Lanczos run");
-        Eigen::Index ncv = std::min<Eigen::Index>(room, std::max<Eigen::Index>(2 * nev + 1, nev + 20));
+        Eigen::Index ncv = std::min<Eigen::Index>(room, std::max<Eigen::Index>(Eigen::Index(kNcv * double(nev)) + 1, nev + 20));
+        PROF(2);
         SliceOp op{&f, &p_.sm, &Q, n};
         VectorXd v0(n);
         for (Eigen::Index i = 0; i < n; ++i) v0[i] = probe(p_.ids[size_t(i)], 0) + 0.5 * probe(p_.ids[size_t(i)], 1 + seed_);
@@ -386,6 +412,9 @@ class Slicer {
         Spectra::SymEigsSolver<SliceOp> eigs(op, nev, ncv);
         eigs.init(v0.data());
         eigs.compute(Spectra::SortRule::LargestMagn, 1000, kLanczosTol, Spectra::SortRule::LargestAlge);
+#ifdef SMSH_PROFILE
+        std::fprintf(stderr, "slice sigma %g want %ld nev %ld ncv %ld ops %ld iters %ld\n", sigma, long(want), long(nev), long(ncv), long(eigs.num_operations()), long(eigs.num_iterations()));
+#endif
         VectorXd theta = eigs.eigenvalues();
         MatrixXd Yv = eigs.eigenvectors();
         all_lam_.clear();
@@ -541,6 +570,7 @@ Basis canonical_basis(const SpMat &S_all, const VectorXd &m_all, uint64_t k_requ
     out.U = MatrixXd::Zero(V, k);
     out.evals = VectorXd::Zero(k);
     if (e > 0) {
+        PROF(4);
         Eigen::Index dmax = 1;
         for (size_t i = 0; i + 1 < bounds.size() && bounds[i] < e; ++i) dmax = std::max(dmax, bounds[i + 1] - bounds[i]);
         MatrixXd MP(n, dmax);
