@@ -46,10 +46,10 @@ using Eigen::VectorXd;
 constexpr double kClusterRtol = 1e-4;
 constexpr uint64_t kDenseMax = 600;  // active vertices solved densely
 #ifdef SMSH_PROFILE
-int64_t kSlice = std::getenv("SMSH_SLICE") ? std::atoi(std::getenv("SMSH_SLICE")) : 60;
+int64_t kSlice = std::getenv("SMSH_SLICE") ? std::atoi(std::getenv("SMSH_SLICE")) : 30;
 double kNcv = std::getenv("SMSH_NCV") ? std::atof(std::getenv("SMSH_NCV")) : 2.0;
 #else
-constexpr int64_t kSlice = 60;       // eigenpairs per slice (by Weyl's law)
+constexpr int64_t kSlice = 30;       // eigenpairs per slice (by Weyl's law): Lanczos cost ~ K x slice
 constexpr double kNcv = 2.0;
 #endif
 constexpr double kLanczosTol = 1e-12;

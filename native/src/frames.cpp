@@ -7,6 +7,13 @@
 
 #include <Eigen/Dense>
 
+#ifdef SMSH_PROFILE
+#include <chrono>
+#include <cstdio>
+#define TNOW() std::chrono::steady_clock::now()
+#define TSPAN(a) std::chrono::duration<double>(TNOW() - (a)).count()
+#endif
+
 #include "basis.hpp"
 #include "coefficients.hpp"
 #include "connectivity.hpp"
@@ -198,7 +205,13 @@ struct SingleDecoder {
             try {
                 S = stiffness(K, faces);
                 st->m = lumped_mass(K, faces, s.params.mass);
+#ifdef SMSH_PROFILE
+                auto t0 = TNOW();
+#endif
                 b = canonical_basis(S, st->m, c.k_requested);
+#ifdef SMSH_PROFILE
+                std::fprintf(stderr, "cluster %lu basis %.3f s\n", (unsigned long)j, TSPAN(t0));
+#endif
             } catch (const Error &e) {
                 if (e.status != SMSH_ERR_CORRUPT) throw;
                 fail(SMSH_ERR_CORRUPT, e.message, where, int64_t(cs.offset));
@@ -212,10 +225,16 @@ struct SingleDecoder {
             Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> C_key = st->U.transpose() * (st->m.asDiagonal() * K);
             st->coef = decode_cluster_coefficients(c, j, cs.payload, cs.offset, C_key.data(), nullptr);
             if (!st->coded.empty() && (s.params.decoder & 1)) {
+#ifdef SMSH_PROFILE
+                auto t0 = TNOW();
+#endif
                 try {
                     st->dt = std::make_unique<DeformationTransfer>(K, faces);
                     Positions S0 = st->U * C_key;
                     st->dt->set_source(S0);
+#ifdef SMSH_PROFILE
+                    std::fprintf(stderr, "cluster %lu + coef + dt %.3f s\n", (unsigned long)j, TSPAN(t0));
+#endif
                 } catch (const Error &e) {
                     if (e.status != SMSH_ERR_CORRUPT) throw;
                     fail(SMSH_ERR_CORRUPT, e.message, where, int64_t(cs.offset));
