@@ -132,10 +132,17 @@ def dt_vector(name, K, F) -> None:
     write(name, arrays)
 
 
-def detail_vector(name, K, F, n_ghost: int, seed: int) -> None:
+def detail_vector(name, K, F, n_ghost: int, seed: int, drop=()) -> None:
+    """``drop``: full vertices on no ghost face to leave out of the ghost (a free vertex
+    that no source reaches: a zero row of P)."""
     rng = np.random.default_rng(seed)
     dec = qem_decimation(K, F, n_ghost)
     kept, Fg = dec.kept, dec.faces
+    for v in drop:
+        i = int(np.flatnonzero(kept == v)[0])
+        assert not np.any(Fg == i)
+        kept = np.delete(kept, i)
+        Fg = np.where(Fg > i, Fg - 1, Fg)
     corr = ghost_correspondence(K, F, kept, Fg)
     P = corr.P.tocoo()
     diag = np.linalg.norm(np.ptp(K, axis=0))
@@ -199,6 +206,7 @@ def main() -> None:
     dt_vector("dt_special", Vx, Fx)
     Vb, Fb = bumpy_sphere(3)
     detail_vector("detail_sphere", Vb, Fb, 100, 1)
+    detail_vector("detail_special", Vx, Fx, 24, 2, drop=[53])
 
 
 if __name__ == "__main__":

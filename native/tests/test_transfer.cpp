@@ -254,8 +254,8 @@ GhostMap ghost_map(const Arrays &a, Eigen::Index V, Eigen::Index g) {
     return m;
 }
 
-TEST(TransferDetail, BumpySphere) {
-    const Arrays a = load("detail_sphere");
+void check_detail(const std::string &name) {
+    const Arrays a = load(name);
     const Positions K = a.pos("K"), R = a.pos("R");
     const auto F = a.u32("faces"), kept = a.u32("kept"), Fg = a.u32("ghost_faces");
     const GhostMap map = ghost_map(a, K.rows(), Eigen::Index(kept.size()));
@@ -268,15 +268,31 @@ TEST(TransferDetail, BumpySphere) {
             const Positions want = a.pos("X" + std::to_string(i) + "_" + std::to_string(reimpose));
             const Positions got = dt.apply(G);
             const double err = rel_error(got, want, diag);
-            std::printf("[ detail_sphere ] reimpose %d frame %lld: max |C++ - Python| = %.3g of "
-                        "the diagonal\n", reimpose, (long long)i, err);
-            EXPECT_LT(err, 1e-9) << "reimpose " << reimpose << " frame " << i;
+            std::printf("[ %s ] reimpose %d frame %lld: max |C++ - Python| = %.3g of the "
+                        "diagonal\n", name.c_str(), reimpose, (long long)i, err);
+            EXPECT_LT(err, 1e-9) << name << " reimpose " << reimpose << " frame " << i;
             if (reimpose) {
                 for (size_t v = 0; v < kept.size(); ++v)
                     EXPECT_LT((got.row(kept[v]) - G.row(Eigen::Index(v))).norm(), 1e-9 * diag);
             }
         }
     }
+}
+
+TEST(TransferDetail, BumpySphere) { check_detail("detail_sphere"); }
+// two components, zero-area and repeated-corner faces, and the unreferenced vertex 53
+// left out of the ghost: a zero row of P (no anchor), held at K by the prior alone
+TEST(TransferDetail, SpecialCases) {
+    check_detail("detail_special");
+    const Arrays a = load("detail_special");
+    const Positions K = a.pos("K");
+    const auto kept = a.u32("kept");
+    const GhostMap map = ghost_map(a, K.rows(), Eigen::Index(kept.size()));
+    EXPECT_EQ(map.P.row(53).nonZeros(), 0);
+    DetailTransfer dt(K, a.u32("faces"), kept, a.u32("ghost_faces"), map, true);
+    dt.set_rest(a.pos("R"));
+    const Positions X = dt.apply(a.pos("G1"));
+    EXPECT_LT((X.row(53) - K.row(53)).norm(), 1e-12 * diagonal(K));
 }
 
 TEST(TransferDetail, Defences) {
