@@ -24,8 +24,6 @@ namespace {
 
 using Vec3 = Eigen::Vector3d;
 using Mat3 = Eigen::Matrix3d;
-using Solver = Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower,
-                                     Eigen::AMDOrdering<int>>;
 
 constexpr double COT_EPS = 1e-6;      // the sliver floor of the stiffness
 constexpr double MIN_MASS = 1e-8;     // the mass floor, relative to the mean
@@ -259,10 +257,100 @@ Eigen::SparseMatrix<double> lower_matrix(size_t n, std::vector<Eigen::Triplet<do
     return A;
 }
 
-void factor(Solver &solver, const Eigen::SparseMatrix<double> &A) {
-    solver.compute(A);
-    if (solver.info() != Eigen::Success) invalid("the transfer's matrix cannot be factored");
-}
+// A sparse LDL^T of a symmetric matrix given by its lower triangle (compressed): the
+// fill-reducing ordering is Eigen's AMD, cached per thread for the last pattern seen (the
+// clusters of a stream share their faces, hence usually the pattern: the symbolic work is
+// then the elimination tree alone; the same pattern gives the same ordering, so the
+// cache changes no result). Solved for 3 right-hand sides in one pass over the factor.
+class Factor {
+  public:
+    void compute(const Eigen::SparseMatrix<double> &A) {
+        n_ = size_t(A.rows());
+        if (!n_) return;
+        const int *outer = A.outerIndexPtr(), *inner = A.innerIndexPtr();
+        const size_t nnz = size_t(A.nonZeros());
+        struct Ordering {
+            std::vector<int> outer, inner;
+            Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> P;
+        };
+        thread_local std::shared_ptr<const Ordering> last;
+        std::shared_ptr<const Ordering> ord = last;
+        if (!ord || ord->outer.size() != n_ + 1 || ord->inner.size() != nnz ||
+            !std::equal(ord->outer.begin(), ord->outer.end(), outer) ||
+            !std::equal(ord->inner.begin(), ord->inner.end(), inner)) {
+            auto o = std::make_shared<Ordering>();
+            o->outer.assign(outer, outer + n_ + 1);
+            o->inner.assign(inner, inner + nnz);
+            Eigen::SparseMatrix<double> C;
+            C = A.selfadjointView<Eigen::Lower>();
+            Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> Pinv;
+            Eigen::AMDOrdering<int>()(C, Pinv);
+            o->P = Pinv.inverse();
+            ord = o;
+            last = o;
+        }
+        perm_.assign(ord->P.indices().data(), ord->P.indices().data() + n_);
+        Eigen::SparseMatrix<double> Ap(A.rows(), A.cols());
+        Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(ord->P);
+        Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower,
+                              Eigen::NaturalOrdering<int>> ldlt(Ap);
+        if (ldlt.info() != Eigen::Success) invalid("the transfer's matrix cannot be factored");
+        const Eigen::SparseMatrix<double> L = ldlt.matrixL().nestedExpression();  // by column
+        Lp_.resize(n_ + 1);
+        Li_.clear();
+        Lx_.clear();
+        for (size_t j = 0; j < n_; ++j) {
+            Lp_[j] = int(Li_.size());
+            for (Eigen::SparseMatrix<double>::InnerIterator it(L, Eigen::Index(j)); it; ++it) {
+                if (size_t(it.row()) <= j) continue;
+                Li_.push_back(int(it.row()));
+                Lx_.push_back(it.value());
+            }
+        }
+        Lp_[n_] = int(Li_.size());
+        const Eigen::VectorXd D = ldlt.vectorD();  // (a copy)
+        D_.assign(D.data(), D.data() + n_);
+    }
+
+    // B (n x 3, row-major) <- A^-1 B
+    void solve(Positions &B) const {
+        if (!n_) return;
+        Positions Y(Eigen::Index(n_), 3);
+        for (size_t i = 0; i < n_; ++i) Y.row(perm_[i]) = B.row(Eigen::Index(i));
+        double *y = Y.data();
+        for (size_t j = 0; j < n_; ++j) {
+            const double y0 = y[3 * j], y1 = y[3 * j + 1], y2 = y[3 * j + 2];
+            for (int p = Lp_[j]; p < Lp_[j + 1]; ++p) {
+                double *r = y + 3 * size_t(Li_[size_t(p)]);
+                const double l = Lx_[size_t(p)];
+                r[0] -= l * y0;
+                r[1] -= l * y1;
+                r[2] -= l * y2;
+            }
+        }
+        for (size_t j = 0; j < n_; ++j)
+            for (int c = 0; c < 3; ++c) y[3 * j + size_t(c)] /= D_[j];
+        for (size_t j = n_; j-- > 0;) {
+            double s0 = y[3 * j], s1 = y[3 * j + 1], s2 = y[3 * j + 2];
+            for (int p = Lp_[j]; p < Lp_[j + 1]; ++p) {
+                const double *r = y + 3 * size_t(Li_[size_t(p)]);
+                const double l = Lx_[size_t(p)];
+                s0 -= l * r[0];
+                s1 -= l * r[1];
+                s2 -= l * r[2];
+            }
+            y[3 * j] = s0;
+            y[3 * j + 1] = s1;
+            y[3 * j + 2] = s2;
+        }
+        for (size_t i = 0; i < n_; ++i) B.row(Eigen::Index(i)) = Y.row(perm_[i]);
+    }
+
+  private:
+    size_t n_ = 0;
+    std::vector<int> perm_, Lp_, Li_;
+    std::vector<double> Lx_, D_;
+};
 
 void check_result(const Positions &X, const char *what) {
     if (!all_finite(X.data(), size_t(X.size()))) invalid(std::string(what) + " is not finite");
@@ -311,10 +399,13 @@ Eigen::SparseMatrix<double> stiffness(const Positions &X, const std::vector<uint
                 sorted[next[lo]++] = {lo, hi, wc[size_t(k) * T + t]};
             }
     }
-    for (size_t v = 0; v < V; ++v)
-        std::stable_sort(sorted.begin() + std::ptrdiff_t(count[v]),
-                         sorted.begin() + std::ptrdiff_t(count[v + 1]),
-                         [](const Contribution &a, const Contribution &b) { return a.hi < b.hi; });
+    for (size_t v = 0; v < V; ++v)  // insertion sort (stable): the buckets are small
+        for (size_t k = count[v] + 1; k < count[v + 1]; ++k) {
+            const Contribution c = sorted[k];
+            size_t j = k;
+            for (; j > count[v] && sorted[j - 1].hi > c.hi; --j) sorted[j] = sorted[j - 1];
+            sorted[j] = c;
+        }
     std::vector<Contribution> edges;
     edges.reserve(n_contrib);
     for (size_t e = 0; e < n_contrib;) {
@@ -399,7 +490,7 @@ struct DeformationTransfer::State {
     size_t n_comp = 0;
     std::vector<int> free_idx;  // vertex -> row of the reduced system, -1 pinned
     std::vector<uint32_t> free_vertices;
-    Solver solver;
+    Factor solver;
     bool has_source = false;
     // set_source: per weighted face and corner the vector H (b[f_c] += E_P H), the
     // constant part b0 and the parts' offsets cen(K - S0).
@@ -465,7 +556,7 @@ DeformationTransfer::DeformationTransfer(const Positions &K, const std::vector<u
     if (!s.free_vertices.empty()) {
         std::vector<Eigen::Triplet<double>> trip;
         s.tg.laplacian(trip, s.free_idx, faces);
-        factor(s.solver, lower_matrix(s.free_vertices.size(), trip));
+        s.solver.compute(lower_matrix(s.free_vertices.size(), trip));
     }
 }
 
@@ -512,10 +603,10 @@ Positions DeformationTransfer::apply(const Positions &P) const {
     }
     Positions x = Positions::Zero(Eigen::Index(V), 3);
     if (!s.free_vertices.empty()) {
-        Eigen::MatrixXd rhs(Eigen::Index(s.free_vertices.size()), 3);
+        Positions sol(Eigen::Index(s.free_vertices.size()), 3);
         for (size_t k = 0; k < s.free_vertices.size(); ++k)
-            rhs.row(Eigen::Index(k)) = b.row(s.free_vertices[k]);
-        const Eigen::MatrixXd sol = s.solver.solve(rhs);
+            sol.row(Eigen::Index(k)) = b.row(s.free_vertices[k]);
+        s.solver.solve(sol);
         for (size_t k = 0; k < s.free_vertices.size(); ++k)
             x.row(s.free_vertices[k]) = sol.row(Eigen::Index(k));
     }
@@ -538,7 +629,7 @@ struct DetailTransfer::State {
     bool reimpose = false;
     Target tg;
     Eigen::VectorXd prior;  // pi
-    Solver solver;
+    Factor solver;
     bool has_rest = false;
     SourceRest rest;
     Positions KmPR;                // K - P R
@@ -603,10 +694,15 @@ DetailTransfer::DetailTransfer(const Positions &K, const std::vector<uint32_t> &
     }
     s.prior.resize(Eigen::Index(V));
     for (size_t v = 0; v < V; ++v) s.prior[Eigen::Index(v)] = PRIOR * rho * mu[v];
-    for (size_t v = 0; v < V; ++v) L.coeffRef(Eigen::Index(v), Eigen::Index(v)) += s.prior[Eigen::Index(v)];
+    Eigen::SparseMatrix<double> Pi{Eigen::Index(V), Eigen::Index(V)};
+    std::vector<Eigen::Triplet<double>> dtrip;
+    for (size_t v = 0; v < V; ++v) dtrip.emplace_back(int(v), int(v), s.prior[Eigen::Index(v)]);
+    Pi.setFromTriplets(dtrip.begin(), dtrip.end());
+    L = L + Pi;
+    L.makeCompressed();
     if (!all_finite(L.valuePtr(), size_t(L.nonZeros())))
         invalid("the transfer's matrix is not finite");
-    if (V) factor(s.solver, L);
+    s.solver.compute(L);
 }
 
 DetailTransfer::~DetailTransfer() = default;
@@ -686,11 +782,8 @@ Positions DetailTransfer::apply(const Positions &G) const {
         for (int c = 0; c < 3; ++c)
             b.row(f[c]) += (s.tg.w[t] * (q.transpose() * s.tg.g[3 * t + c])).transpose();
     }
-    Positions x(Eigen::Index(V), 3);
-    if (V) {
-        const Eigen::MatrixXd sol = s.solver.solve(Eigen::MatrixXd(b));
-        x = sol;
-    }
+    Positions x = b;
+    s.solver.solve(x);
     if (s.reimpose) {
         Positions d(Eigen::Index(g), 3);
         for (size_t i = 0; i < g; ++i) d.row(Eigen::Index(i)) = G.row(Eigen::Index(i)) - x.row(s.kept[i]);

@@ -356,27 +356,46 @@ TEST(TransferTiming, Samba) {
         const Positions K = a.pos("K"), S0 = a.pos("S0"), P = a.pos("P0"), want = a.pos("X0");
         const auto F = a.u32("faces");
         auto t0 = clock::now();
-        const auto S = stiffness(K, F);
-        const double ts = seconds_since(t0);
+        Eigen::SparseMatrix<double> S;
+        double ts = 1e9, tm = 1e9, tc = 1e9, tsrc = 1e9, tf = 1e9;
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            S = stiffness(K, F);
+            ts = std::min(ts, seconds_since(t0));
+        }
+        Eigen::VectorXd m;
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            m = lumped_mass(K, F, MASS_VORONOI);
+            tm = std::min(tm, seconds_since(t0));
+        }
+        // the first: with the AMD ordering; the others reuse it (same pattern)
         t0 = clock::now();
-        const auto m = lumped_mass(K, F, MASS_VORONOI);
-        const double tm = seconds_since(t0);
-        t0 = clock::now();
+        DeformationTransfer first(K, F);
+        const double tcold = seconds_since(t0);
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            DeformationTransfer again(K, F);
+            tc = std::min(tc, seconds_since(t0));
+        }
         DeformationTransfer dt(K, F);
-        const double tc = seconds_since(t0);
-        t0 = clock::now();
-        dt.set_source(S0);
-        const double tsrc = seconds_since(t0);
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            dt.set_source(S0);
+            tsrc = std::min(tsrc, seconds_since(t0));
+        }
         Positions X;
-        const int reps = 20;
-        t0 = clock::now();
-        for (int r = 0; r < reps; ++r) X = dt.apply(P);
-        const double tf = seconds_since(t0) / reps;
+        for (int r = 0; r < 20; ++r) {
+            t0 = clock::now();
+            X = dt.apply(P);
+            tf = std::min(tf, seconds_since(t0));
+        }
         const double err = rel_error(X, want, diagonal(K));
-        std::printf("[ samba %lld v, %zu f ] stiffness %.1f ms, mass %.1f ms; DT: factor %.1f ms, "
-                    "set_source %.1f ms, frame %.2f ms; max |C++ - Python| = %.3g of the "
-                    "diagonal\n", (long long)K.rows(), F.size() / 3, 1e3 * ts, 1e3 * tm,
-                    1e3 * tc, 1e3 * tsrc, 1e3 * tf, err);
+        std::printf("[ samba %lld v, %zu f ] (min of 5-20 runs) stiffness %.1f ms, mass %.1f ms; "
+                    "DT: target %.1f ms (first, with AMD: %.1f ms), set_source %.1f ms, frame "
+                    "%.2f ms; max |C++ - Python| = %.3g of the diagonal\n", (long long)K.rows(),
+                    F.size() / 3, 1e3 * ts, 1e3 * tm, 1e3 * tc, 1e3 * tcold, 1e3 * tsrc, 1e3 * tf,
+                    err);
         EXPECT_LT(err, 1e-9);
         EXPECT_GT(S.nonZeros() + m.size(), 0);
     }
@@ -385,17 +404,25 @@ TEST(TransferTiming, Samba) {
         const Positions K = a.pos("K"), R = a.pos("R"), G = a.pos("G0"), want = a.pos("X0_1");
         const auto F = a.u32("faces"), kept = a.u32("kept"), Fg = a.u32("ghost_faces");
         const GhostMap map = ghost_map(a, K.rows(), Eigen::Index(kept.size()));
+        double tc = 1e9, tr = 1e9, tf = 1e9;
         auto t0 = clock::now();
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            DetailTransfer again(K, F, kept, Fg, map, true);
+            tc = std::min(tc, seconds_since(t0));
+        }
         DetailTransfer dt(K, F, kept, Fg, map, true);
-        const double tc = seconds_since(t0);
-        t0 = clock::now();
-        dt.set_rest(R);
-        const double tr = seconds_since(t0);
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            dt.set_rest(R);
+            tr = std::min(tr, seconds_since(t0));
+        }
         Positions X;
-        const int reps = 20;
-        t0 = clock::now();
-        for (int r = 0; r < reps; ++r) X = dt.apply(G);
-        const double tf = seconds_since(t0) / reps;
+        for (int r = 0; r < 20; ++r) {
+            t0 = clock::now();
+            X = dt.apply(G);
+            tf = std::min(tf, seconds_since(t0));
+        }
         const double err = rel_error(X, want, diagonal(K));
         std::printf("[ samba, ghost of %zu ] detail: factor %.1f ms, set_rest %.1f ms, frame "
                     "%.2f ms; max |C++ - Python| = %.3g of the diagonal\n", kept.size(), 1e3 * tc,
