@@ -263,15 +263,20 @@ Eigen::SparseMatrix<double> lower_matrix(size_t n, std::vector<Eigen::Triplet<do
 // then the elimination tree alone; the same pattern gives the same ordering, so the
 // cache changes no result). Solved for 3 right-hand sides in one pass over the factor.
 class Factor {
+    using SpMat = Eigen::SparseMatrix<double, Eigen::ColMajor, int64_t>;
+    using Perm = Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int64_t>;
+
   public:
-    void compute(const Eigen::SparseMatrix<double> &A) {
+    void compute(const Eigen::SparseMatrix<double> &A32) {
+        // 64-bit indices: the factor's fill may pass 2^31 on the largest meshes
+        const SpMat A = A32;
         n_ = size_t(A.rows());
         if (!n_) return;
-        const int *outer = A.outerIndexPtr(), *inner = A.innerIndexPtr();
+        const int64_t *outer = A.outerIndexPtr(), *inner = A.innerIndexPtr();
         const size_t nnz = size_t(A.nonZeros());
         struct Ordering {
-            std::vector<int> outer, inner;
-            Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> P;
+            std::vector<int64_t> outer, inner;
+            Perm P;
         };
         thread_local std::shared_ptr<const Ordering> last;
         std::shared_ptr<const Ordering> ord = last;
@@ -281,33 +286,32 @@ class Factor {
             auto o = std::make_shared<Ordering>();
             o->outer.assign(outer, outer + n_ + 1);
             o->inner.assign(inner, inner + nnz);
-            Eigen::SparseMatrix<double> C;
+            SpMat C;
             C = A.selfadjointView<Eigen::Lower>();
-            Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> Pinv;
-            Eigen::AMDOrdering<int>()(C, Pinv);
+            Perm Pinv;
+            Eigen::AMDOrdering<int64_t>()(C, Pinv);
             o->P = Pinv.inverse();
             ord = o;
             last = o;
         }
         perm_.assign(ord->P.indices().data(), ord->P.indices().data() + n_);
-        Eigen::SparseMatrix<double> Ap(A.rows(), A.cols());
+        SpMat Ap(A.rows(), A.cols());
         Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(ord->P);
-        Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower,
-                              Eigen::NaturalOrdering<int>> ldlt(Ap);
+        Eigen::SimplicialLDLT<SpMat, Eigen::Lower, Eigen::NaturalOrdering<int64_t>> ldlt(Ap);
         if (ldlt.info() != Eigen::Success) invalid("the transfer's matrix cannot be factored");
-        const Eigen::SparseMatrix<double> L = ldlt.matrixL().nestedExpression();  // by column
+        const SpMat L = ldlt.matrixL().nestedExpression();  // strictly lower, by column
         Lp_.resize(n_ + 1);
         Li_.clear();
         Lx_.clear();
         for (size_t j = 0; j < n_; ++j) {
-            Lp_[j] = int(Li_.size());
-            for (Eigen::SparseMatrix<double>::InnerIterator it(L, Eigen::Index(j)); it; ++it) {
+            Lp_[j] = int64_t(Li_.size());
+            for (SpMat::InnerIterator it(L, Eigen::Index(j)); it; ++it) {
                 if (size_t(it.row()) <= j) continue;
-                Li_.push_back(int(it.row()));
+                Li_.push_back(int64_t(it.row()));
                 Lx_.push_back(it.value());
             }
         }
-        Lp_[n_] = int(Li_.size());
+        Lp_[n_] = int64_t(Li_.size());
         const Eigen::VectorXd D = ldlt.vectorD();  // (a copy)
         D_.assign(D.data(), D.data() + n_);
     }
@@ -320,7 +324,7 @@ class Factor {
         double *y = Y.data();
         for (size_t j = 0; j < n_; ++j) {
             const double y0 = y[3 * j], y1 = y[3 * j + 1], y2 = y[3 * j + 2];
-            for (int p = Lp_[j]; p < Lp_[j + 1]; ++p) {
+            for (int64_t p = Lp_[j]; p < Lp_[j + 1]; ++p) {
                 double *r = y + 3 * size_t(Li_[size_t(p)]);
                 const double l = Lx_[size_t(p)];
                 r[0] -= l * y0;
@@ -332,7 +336,7 @@ class Factor {
             for (int c = 0; c < 3; ++c) y[3 * j + size_t(c)] /= D_[j];
         for (size_t j = n_; j-- > 0;) {
             double s0 = y[3 * j], s1 = y[3 * j + 1], s2 = y[3 * j + 2];
-            for (int p = Lp_[j]; p < Lp_[j + 1]; ++p) {
+            for (int64_t p = Lp_[j]; p < Lp_[j + 1]; ++p) {
                 const double *r = y + 3 * size_t(Li_[size_t(p)]);
                 const double l = Lx_[size_t(p)];
                 s0 -= l * r[0];
@@ -348,7 +352,7 @@ class Factor {
 
   private:
     size_t n_ = 0;
-    std::vector<int> perm_, Lp_, Li_;
+    std::vector<int64_t> perm_, Lp_, Li_;
     std::vector<double> Lx_, D_;
 };
 
