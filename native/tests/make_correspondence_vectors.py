@@ -37,7 +37,8 @@ OUT = Path(__file__).resolve().parent / "data"
 
 
 def bits(a: np.ndarray) -> str:
-    return " ".join(str(int(x)) for x in np.ascontiguousarray(a, np.float64).view(np.uint64).ravel())
+    u = np.ascontiguousarray(a, np.float64).view(np.uint64).ravel()
+    return " ".join(str(int(x)) for x in u)
 
 
 def ints(a: np.ndarray) -> str:

@@ -7,16 +7,24 @@ rebuilds the correspondence from the key-frame's geometry, exactly as the encode
 
 1. **Anchors.** Each full vertex's nearest ghost vertex *along the surface*: a
    multi-source Dijkstra over the full mesh's edges (lengths on the key-frame) from the
-   ghost vertices, so a vertex on one leg never lands on the other leg.
+   ghost vertices, so a vertex on one leg never lands on the other leg. Ties: the lowest
+   ghost label among the sources that reach the vertex along *tight* edges (shortest to
+   within ``tau1``), whatever the heap's order.
 2. **Closest points.** Each full vertex (and each full triangle's centroid) is projected
    onto the ghost triangles around its anchor (those on the anchor or on one of its ghost
    neighbours); the closest one gives a ghost triangle and barycentric coordinates.
+   Ties: the lowest triangle index (the earliest corner for a centroid) among those
+   within ``tau2`` of the closest.
 3. **Prolongation.** ``P (n, g)``: a ghost vertex's row picks itself; any other vertex's
    row holds the barycentric coordinates of its closest point. ``P @ G`` is the ghost
    surface ``G`` sampled at the full vertices; every row sums to one.
 
 Everything is elementwise numpy and scipy's Dijkstra on a fixed graph: the same decoded
-key-frame gives the same correspondence on every run, whatever the thread count.
+key-frame gives the same correspondence on every run, whatever the thread count. The
+tolerances (``tau1 = 1e-10 l``, ``tau2 = 1e-10 l**2``, ``l**2`` the mean squared ghost
+edge length; docs/format.md, "Ghost correspondence") make the decisions stable under
+last-bit rounding: another implementation, or positions moved by an ulp, give the same
+anchors and triangles unless a compared difference lies within rounding of a tolerance.
 """
 
 from __future__ import annotations
