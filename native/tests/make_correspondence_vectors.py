@@ -11,7 +11,8 @@ the m entries of ``gt`` (-1: none) and the V anchors (-1: none). Cases: a 30 x 3
 with ghosts of 50 and 150 vertices (exact distance ties), a quantised bumpy sphere with a
 QEM ghost of 100, and ``odd``: a bumpy sphere with a QEM ghost plus a second component no
 ghost vertex reaches, an unreferenced free vertex, an unreferenced ghost vertex, a
-zero-length edge, a full face and a ghost face with a repeated corner. Rerun from the
+zero-length edge, a full face and a ghost face with a repeated corner; ``random``: random
+(degenerate, repeated) faces and ghost faces on a coarse lattice. Rerun from the
 repository root only to add vectors:
 
     PYTHONPATH=src .venv/bin/python native/tests/make_correspondence_vectors.py
@@ -99,6 +100,17 @@ def odd():
     return V2, F2, kept, Fg
 
 
+def random_mesh():
+    """Random faces (repeated, degenerate) on 40 vertices of a coarse lattice (coincident
+    positions, exact ties everywhere), a random ghost with random faces."""
+    rng = np.random.default_rng(5)
+    V = rng.integers(0, 5, size=(40, 3)) * 0.25
+    F = rng.integers(0, 40, size=(70, 3))
+    kept = np.flatnonzero(rng.random(40) < 0.35)
+    Fg = rng.integers(0, kept.size, size=(12, 3))
+    return V, F, kept, Fg
+
+
 def main(argv: list[str]) -> int:
     if "--bench" in argv:
         out = Path(argv[argv.index("--bench") + 1])
@@ -110,7 +122,7 @@ def main(argv: list[str]) -> int:
         return 0
     OUT.mkdir(exist_ok=True)
     for name, make in [("grid50", lambda: grid(50)), ("grid150", lambda: grid(150)),
-                       ("sphere", sphere), ("odd", odd)]:
+                       ("sphere", sphere), ("odd", odd), ("random", random_mesh)]:
         write(OUT / f"correspondence_{name}.txt", *make())
     return 0
 

@@ -109,7 +109,34 @@ TEST_P(Vectors, MatchesThePythonReference) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Correspondence, Vectors,
-                         ::testing::Values("grid50", "grid150", "sphere", "odd"));
+                         ::testing::Values("grid50", "grid150", "sphere", "odd", "random"));
+
+// The tie rule's point: positions moved by one ulp (each coordinate up, down or not, by
+// a fixed pattern) give the same anchors and gt, and P to rounding.
+TEST_P(Vectors, OneUlpMovesNothing) {
+    CorrVector v = load(GetParam());
+    ASSERT_TRUE(v.ok);
+    uint64_t state = 12345;
+    for (int round = 0; round < 3; ++round) {
+        Positions K = v.K;
+        for (Eigen::Index i = 0; i < K.size(); ++i) {
+            state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+            const int s = int((state >> 33) % 3) - 1;
+            if (s) K.data()[i] = std::nextafter(K.data()[i], s > 0 ? INFINITY : -INFINITY);
+        }
+        std::vector<int64_t> anchor;
+        GhostMap map = ghost_correspondence(K, v.faces, v.kept, v.ghost_faces, &anchor);
+        EXPECT_EQ(anchor, v.anchor);
+        EXPECT_EQ(map.gt, v.gt);
+        ASSERT_EQ(map.P.nonZeros(), Eigen::Index(v.values.size()));
+        double worst = 0.0;
+        for (size_t k = 0; k < v.values.size(); ++k) {
+            ASSERT_EQ(map.P.innerIndexPtr()[k], v.indices[k]);
+            worst = std::max(worst, std::abs(map.P.valuePtr()[k] - v.values[k]));
+        }
+        EXPECT_LE(worst, 1e-12);
+    }
+}
 
 TEST(Correspondence, OddCaseHasWhatItClaims) {
     CorrVector v = load("odd");
@@ -193,6 +220,35 @@ TEST(Correspondence, BadInputsAreCorrupt) {
     GhostMap m = ghost_correspondence(K, {}, kept, {});
     EXPECT_EQ(m.P.nonZeros(), 3);
     EXPECT_TRUE(m.gt.empty());
+}
+
+// Arbitrary valid inputs (random faces, repeated and degenerate ones, coincident
+// positions, random ghosts): an answer of the right shape, rows summing to 0 or 1.
+TEST(Correspondence, RandomInputsAreSafe) {
+    uint64_t state = 99;
+    auto next = [&](uint64_t mod) {
+        state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+        return (state >> 33) % mod;
+    };
+    for (int round = 0; round < 200; ++round) {
+        const uint64_t n = 1 + next(40), m = next(60);
+        Positions K(Eigen::Index(n), 3);
+        for (Eigen::Index i = 0; i < K.size(); ++i) K.data()[i] = double(next(5)) * 0.25;
+        std::vector<uint32_t> F(3 * m), kept, Fg;
+        for (auto &x : F) x = uint32_t(next(n));
+        for (uint32_t v = 0; v < n; ++v)
+            if (next(3) == 0) kept.push_back(v);
+        if (kept.empty()) kept.push_back(uint32_t(next(n)));
+        const uint64_t t = next(12);
+        for (uint64_t k = 0; k < 3 * t; ++k) Fg.push_back(uint32_t(next(kept.size())));
+        GhostMap map = ghost_correspondence(K, F, kept, Fg);
+        ASSERT_EQ(map.P.rows(), Eigen::Index(n));
+        ASSERT_EQ(map.gt.size(), size_t(m));
+        for (int64_t x : map.gt) ASSERT_TRUE(x >= -1 && x < int64_t(t));
+        Eigen::VectorXd rows = map.P * Eigen::VectorXd::Ones(Eigen::Index(kept.size()));
+        for (Eigen::Index i = 0; i < rows.size(); ++i)
+            ASSERT_TRUE(rows[i] == 0.0 || std::abs(rows[i] - 1.0) < 1e-12) << rows[i];
+    }
 }
 
 TEST(Correspondence, Bench) {
