@@ -170,6 +170,8 @@ def _anchors(V: np.ndarray, F: np.ndarray, sources: np.ndarray, source_label: np
     # 3. lowest source label reaching each vertex along tight edges: a Dijkstra from a
     # super-source S with S -> s of weight 1 + label(s) (n + 1) and tight edges of weight
     # 1 minimises the label first (a path has at most n - 1 tight edges)
+    if (int(source_label.max()) + 2) * (n + 1) >= 2**53:  # the sums must stay exact
+        raise InputError(f"a mesh of {n} vertices is too large for the anchor search")
     S = n
     rows = np.r_[np.full(sources.size, S), u]
     cols = np.r_[sources, v]
