@@ -400,11 +400,6 @@ def test_decode_help_stays_light_with_the_engine_option():
     assert res.stdout.strip().splitlines()[-1] == "False False"
 
 
-@pytest.mark.xfail(strict=True, raises=errors.InconsistentFramesError,
-                   reason="the Python ghost decode gives the inner decode's times (its "
-                   "frames and the detail key-frames' rest poses) to the selected frames "
-                   "(codec/ghost/decoder.py decode_ghost: times=inner.times); libsmsh gives "
-                   "times[frames]")
 def test_python_ghost_decode_of_some_frames_keeps_their_times():
     a = _refined()
     a = type(a)(a.vertices, a.faces, times=0.05 * np.arange(a.n_frames))

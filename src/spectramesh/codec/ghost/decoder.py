@@ -220,7 +220,9 @@ def decode_ghost(data, *, frames=None, progress=False, workers: int | None = Non
         raise CorruptStreamError("the stream decodes to non-finite positions", section="GHOST")
     pos = np.searchsorted(want, sel)
     X = out if np.array_equal(want, sel) else out[pos]
-    return Animation(X, dec.faces, times=inner.times, fps=inner.fps, name=inner.name)
+    # the inner decode holds the rest poses' frames too: the times of the selection only
+    times = None if inner.times is None else inner.times[np.searchsorted(need, sel)]
+    return Animation(X, dec.faces, times=times, fps=inner.fps, name=inner.name)
 
 
 def _faces_task(data: bytes, n_vertices: int, n_faces: int) -> np.ndarray:
