@@ -36,7 +36,7 @@ set_source_files_properties(src/motion.cpp src/keyframes.cpp PROPERTIES COMPILE_
 set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
                       CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 target_sources(smsh_objects PRIVATE src/coefficients.cpp)  # COEFFICIENTS (n-coef)
-target_sources(smsh_objects PRIVATE src/basis.cpp)  # the canonical basis (lead)
+target_sources(smsh_objects PRIVATE src/basis.cpp src/frames.cpp)  # the canonical basis, the frames (lead)
 target_sources(smsh_objects PRIVATE src/transfer.cpp)  # stiffness, mass, transfers (n-dt)
 target_sources(smsh_objects PRIVATE src/correspondence.cpp)  # ghost correspondence (n-ghost)
 set_source_files_properties(src/correspondence.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)  # n-ghost
@@ -71,4 +71,21 @@ if(SMSH_TESTS)
     SMSH_FIXTURES="${CMAKE_CURRENT_SOURCE_DIR}/../tests/fixtures")
   include(GoogleTest)
   gtest_discover_tests(smsh_tests)
+endif()
+
+# n-fuzz: the libFuzzer target (native/fuzz/fuzz_smsh.cpp), clang only, ASan + UBSan;
+# `make native-fuzz` builds it alone (--target smsh_fuzz) in native/build-fuzz.
+option(SMSH_FUZZ "Build the libFuzzer target smsh_fuzz (clang)" OFF)
+if(SMSH_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "SMSH_FUZZ needs clang: -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  set(smsh_fuzz_san -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
+  # clang warns where gcc does not: shown, not fatal here (gcc -Werror is the gate)
+  target_compile_options(smsh_objects PRIVATE -fsanitize=fuzzer-no-link ${smsh_fuzz_san} -Wno-error)
+  add_executable(smsh_fuzz fuzz/fuzz_smsh.cpp $<TARGET_OBJECTS:smsh_objects>)
+  target_include_directories(smsh_fuzz PRIVATE include)
+  target_link_libraries(smsh_fuzz PRIVATE Eigen3::Eigen)
+  target_compile_options(smsh_fuzz PRIVATE -fsanitize=fuzzer ${smsh_fuzz_san})
+  target_link_options(smsh_fuzz PRIVATE -fsanitize=fuzzer ${smsh_fuzz_san})
 endif()

@@ -254,8 +254,8 @@ GhostMap ghost_map(const Arrays &a, Eigen::Index V, Eigen::Index g) {
     return m;
 }
 
-TEST(TransferDetail, BumpySphere) {
-    const Arrays a = load("detail_sphere");
+void check_detail(const std::string &name) {
+    const Arrays a = load(name);
     const Positions K = a.pos("K"), R = a.pos("R");
     const auto F = a.u32("faces"), kept = a.u32("kept"), Fg = a.u32("ghost_faces");
     const GhostMap map = ghost_map(a, K.rows(), Eigen::Index(kept.size()));
@@ -268,15 +268,31 @@ TEST(TransferDetail, BumpySphere) {
             const Positions want = a.pos("X" + std::to_string(i) + "_" + std::to_string(reimpose));
             const Positions got = dt.apply(G);
             const double err = rel_error(got, want, diag);
-            std::printf("[ detail_sphere ] reimpose %d frame %lld: max |C++ - Python| = %.3g of "
-                        "the diagonal\n", reimpose, (long long)i, err);
-            EXPECT_LT(err, 1e-9) << "reimpose " << reimpose << " frame " << i;
+            std::printf("[ %s ] reimpose %d frame %lld: max |C++ - Python| = %.3g of the "
+                        "diagonal\n", name.c_str(), reimpose, (long long)i, err);
+            EXPECT_LT(err, 1e-9) << name << " reimpose " << reimpose << " frame " << i;
             if (reimpose) {
                 for (size_t v = 0; v < kept.size(); ++v)
                     EXPECT_LT((got.row(kept[v]) - G.row(Eigen::Index(v))).norm(), 1e-9 * diag);
             }
         }
     }
+}
+
+TEST(TransferDetail, BumpySphere) { check_detail("detail_sphere"); }
+// two components, zero-area and repeated-corner faces, and the unreferenced vertex 53
+// left out of the ghost: a zero row of P (no anchor), held at K by the prior alone
+TEST(TransferDetail, SpecialCases) {
+    check_detail("detail_special");
+    const Arrays a = load("detail_special");
+    const Positions K = a.pos("K");
+    const auto kept = a.u32("kept");
+    const GhostMap map = ghost_map(a, K.rows(), Eigen::Index(kept.size()));
+    EXPECT_EQ(map.P.row(53).nonZeros(), 0);
+    DetailTransfer dt(K, a.u32("faces"), kept, a.u32("ghost_faces"), map, true);
+    dt.set_rest(a.pos("R"));
+    const Positions X = dt.apply(a.pos("G1"));
+    EXPECT_LT((X.row(53) - K.row(53)).norm(), 1e-12 * diagonal(K));
 }
 
 TEST(TransferDetail, Defences) {
@@ -340,27 +356,46 @@ TEST(TransferTiming, Samba) {
         const Positions K = a.pos("K"), S0 = a.pos("S0"), P = a.pos("P0"), want = a.pos("X0");
         const auto F = a.u32("faces");
         auto t0 = clock::now();
-        const auto S = stiffness(K, F);
-        const double ts = seconds_since(t0);
+        Eigen::SparseMatrix<double> S;
+        double ts = 1e9, tm = 1e9, tc = 1e9, tsrc = 1e9, tf = 1e9;
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            S = stiffness(K, F);
+            ts = std::min(ts, seconds_since(t0));
+        }
+        Eigen::VectorXd m;
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            m = lumped_mass(K, F, MASS_VORONOI);
+            tm = std::min(tm, seconds_since(t0));
+        }
+        // the first: with the AMD ordering; the others reuse it (same pattern)
         t0 = clock::now();
-        const auto m = lumped_mass(K, F, MASS_VORONOI);
-        const double tm = seconds_since(t0);
-        t0 = clock::now();
+        DeformationTransfer first(K, F);
+        const double tcold = seconds_since(t0);
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            DeformationTransfer again(K, F);
+            tc = std::min(tc, seconds_since(t0));
+        }
         DeformationTransfer dt(K, F);
-        const double tc = seconds_since(t0);
-        t0 = clock::now();
-        dt.set_source(S0);
-        const double tsrc = seconds_since(t0);
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            dt.set_source(S0);
+            tsrc = std::min(tsrc, seconds_since(t0));
+        }
         Positions X;
-        const int reps = 20;
-        t0 = clock::now();
-        for (int r = 0; r < reps; ++r) X = dt.apply(P);
-        const double tf = seconds_since(t0) / reps;
+        for (int r = 0; r < 20; ++r) {
+            t0 = clock::now();
+            X = dt.apply(P);
+            tf = std::min(tf, seconds_since(t0));
+        }
         const double err = rel_error(X, want, diagonal(K));
-        std::printf("[ samba %lld v, %zu f ] stiffness %.1f ms, mass %.1f ms; DT: factor %.1f ms, "
-                    "set_source %.1f ms, frame %.2f ms; max |C++ - Python| = %.3g of the "
-                    "diagonal\n", (long long)K.rows(), F.size() / 3, 1e3 * ts, 1e3 * tm,
-                    1e3 * tc, 1e3 * tsrc, 1e3 * tf, err);
+        std::printf("[ samba %lld v, %zu f ] (min of 5-20 runs) stiffness %.1f ms, mass %.1f ms; "
+                    "DT: target %.1f ms (first, with AMD: %.1f ms), set_source %.1f ms, frame "
+                    "%.2f ms; max |C++ - Python| = %.3g of the diagonal\n", (long long)K.rows(),
+                    F.size() / 3, 1e3 * ts, 1e3 * tm, 1e3 * tc, 1e3 * tcold, 1e3 * tsrc, 1e3 * tf,
+                    err);
         EXPECT_LT(err, 1e-9);
         EXPECT_GT(S.nonZeros() + m.size(), 0);
     }
@@ -369,17 +404,25 @@ TEST(TransferTiming, Samba) {
         const Positions K = a.pos("K"), R = a.pos("R"), G = a.pos("G0"), want = a.pos("X0_1");
         const auto F = a.u32("faces"), kept = a.u32("kept"), Fg = a.u32("ghost_faces");
         const GhostMap map = ghost_map(a, K.rows(), Eigen::Index(kept.size()));
+        double tc = 1e9, tr = 1e9, tf = 1e9;
         auto t0 = clock::now();
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            DetailTransfer again(K, F, kept, Fg, map, true);
+            tc = std::min(tc, seconds_since(t0));
+        }
         DetailTransfer dt(K, F, kept, Fg, map, true);
-        const double tc = seconds_since(t0);
-        t0 = clock::now();
-        dt.set_rest(R);
-        const double tr = seconds_since(t0);
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            dt.set_rest(R);
+            tr = std::min(tr, seconds_since(t0));
+        }
         Positions X;
-        const int reps = 20;
-        t0 = clock::now();
-        for (int r = 0; r < reps; ++r) X = dt.apply(G);
-        const double tf = seconds_since(t0) / reps;
+        for (int r = 0; r < 20; ++r) {
+            t0 = clock::now();
+            X = dt.apply(G);
+            tf = std::min(tf, seconds_since(t0));
+        }
         const double err = rel_error(X, want, diagonal(K));
         std::printf("[ samba, ghost of %zu ] detail: factor %.1f ms, set_rest %.1f ms, frame "
                     "%.2f ms; max |C++ - Python| = %.3g of the diagonal\n", kept.size(), 1e3 * tc,
