@@ -23,13 +23,6 @@
 
 #include "smsh.h"
 
-// The frame decode is being added to libsmsh (issue 21): until a build has it, smsh-decode
-// links without it (weak references) and -o says so instead of failing to start.
-extern "C" {
-smsh_status smsh_decode_frames(smsh_stream *, uint32_t, uint32_t, double *, size_t) __attribute__((weak));
-smsh_status smsh_decode_frames_f32(smsh_stream *, uint32_t, uint32_t, float *, size_t) __attribute__((weak));
-}
-
 namespace {
 
 const char *kUsage =
@@ -679,9 +672,6 @@ int decode_to_file(const DecodeOptions &o) {
     if (!output_kind(o.output, kind))
         return error(2, o.output + ": smsh-decode writes .pc2, .mdd or .f64 (other formats: "
                                    "`spectramesh decode`)");
-    if (!smsh_decode_frames || !smsh_decode_frames_f32)
-        return error(1, "this libsmsh has no frame decode yet (smsh_decode_frames): rebuild it "
-                        "(`make native`) from a newer source");
     if (int rc = check_output(o.output, o.force)) return rc;
     std::vector<uint8_t> data;
     if (int rc = read_all(o.input, data)) return rc;
