@@ -279,5 +279,5 @@ def test_the_command_line(tmp_path):
     res = native(["--info", str(tmp_path / "absent.smsh")])
     assert res.returncode == 3 and b"no such file" in res.stderr
     assert native(["--info", str(tmp_path)]).returncode == 3
-    res = native([str(FIXTURES[0])])  # decoding is not there yet: said, not faked
-    assert res.returncode == 2 and b"not implemented yet" in res.stderr
+    res = native([str(FIXTURES[0])])  # no -o: said which outputs it writes
+    assert res.returncode == 2 and b"-o OUT.pc2|OUT.mdd|OUT.f64" in res.stderr
