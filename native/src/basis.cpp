@@ -321,7 +321,7 @@ class Slicer {
         std::vector<VectorXd> got_vec;
         for (int round = 0; round < 6; ++round) {
             const int64_t missing = cnt - int64_t(got_lam.size());
-            run(f, sigma, Q, missing, got_lam, got_vec);
+            run(f, sigma, 0.5 * (b - a_), Q, missing, got_lam, got_vec);
             // keep those in [a, b)
             select(first, b, got_lam, got_vec);
             // an eigenvalue at the cut (to rounding): move the cut inside, recount
@@ -393,12 +393,95 @@ class Slicer {
         vec = std::move(v2);
     }
 
-    // One Lanczos run for `want` pairs nearest sigma; appends the converged pairs.
-    void run(const Factor &f, double sigma, const MatrixXd &Q, int64_t want, std::vector<double> &lam,
-             std::vector<VectorXd> &vec) {
+    // Shift-invert Lanczos with full re-orthogonalisation (two classical Gram-Schmidt
+    // passes) and no restart: grows the Krylov space until every Ritz value in the
+    // window |lambda - sigma| < half (|theta| > 1 / half) has converged, `want` of them,
+    // and a converged one lies beyond (the window is seen whole). Appends the converged
+    // pairs; false when the space reached its cap first (then Spectra runs instead).
+    bool lanczos(const Factor &f, double sigma, double half, const MatrixXd &Q, int64_t want,
+                 std::vector<double> &lam, std::vector<VectorXd> &vec) {
+        const Eigen::Index n = p_.n(), room = n - Q.cols();
+        const Eigen::Index maxdim = std::min<Eigen::Index>(room - 1, 5 * Eigen::Index(want) + 40);
+        if (maxdim < Eigen::Index(want) + 2) return false;
+        PROF(2);
+        SliceOp op{&f, &p_.sm, &Q, n};
+        MatrixXd B(n, maxdim + 1);
+        VectorXd alpha(maxdim), beta(maxdim), w(n), c(maxdim + 1);
+        auto fresh = [&](Eigen::Index k, uint64_t salt) {  // a start or restart vector
+            VectorXd v(n);
+            for (Eigen::Index i = 0; i < n; ++i) v[i] = probe(p_.ids[size_t(i)], 0) + 0.5 * probe(p_.ids[size_t(i)], 1 + salt);
+            for (int pass = 0; pass < 2; ++pass) {
+                if (Q.cols()) v.noalias() -= Q * (Q.transpose() * v);
+                if (k) v.noalias() -= B.leftCols(k) * (B.leftCols(k).transpose() * v);
+            }
+            const double r = v.norm();
+            if (!(r > 0)) solver_failed("the Krylov space exhausted the problem");
+            return VectorXd(v / r);
+        };
+        B.col(0) = fresh(0, uint64_t(seed_++));
+        const double theta_min = 1.0 / half;
+        Eigen::Index next = std::max<Eigen::Index>(Eigen::Index(1.5 * double(want)), 8);
+        for (Eigen::Index k = 0; k < maxdim; ++k) {
+            op.perform_op(B.col(k).data(), w.data());
+            const double n0 = w.norm();
+            // two passes of classical Gram-Schmidt against the whole basis
+            c.head(k + 1).noalias() = B.leftCols(k + 1).transpose() * w;
+            w.noalias() -= B.leftCols(k + 1) * c.head(k + 1);
+            alpha[k] = c[k];
+            c.head(k + 1).noalias() = B.leftCols(k + 1).transpose() * w;
+            w.noalias() -= B.leftCols(k + 1) * c.head(k + 1);
+            alpha[k] += c[k];
+            double r = w.norm();
+            if (r <= 1e-10 * n0) {  // an invariant subspace: go on from a fresh direction
+                B.col(k + 1) = fresh(k + 1, uint64_t(seed_++) + 1000);
+                r = 0;
+            } else {
+                B.col(k + 1) = w / r;
+            }
+            beta[k] = r;
+            if (k + 1 < next && k + 1 < maxdim) continue;
+            const Eigen::Index m = k + 1;
+            Eigen::SelfAdjointEigenSolver<MatrixXd> es;
+            es.computeFromTridiagonal(alpha.head(m), beta.head(m - 1), Eigen::ComputeEigenvectors);
+            if (es.info() != Eigen::Success) return false;
+            const VectorXd &th = es.eigenvalues();
+            int64_t inside = 0, unconverged = 0;
+            bool beyond = false;
+            std::vector<Eigen::Index> good;
+            for (Eigen::Index i = 0; i < m; ++i) {
+                const bool conv = std::abs(r * es.eigenvectors()(m - 1, i)) <= kLanczosTol * std::abs(th[i]);
+                const bool in = std::abs(th[i]) > theta_min;
+                if (conv) good.push_back(i);
+                if (in) (conv ? inside : unconverged) += 1;
+                if (conv && !in && th[i] != 0) beyond = true;
+            }
+            if (inside >= want && unconverged == 0 && beyond) {
+                MatrixXd X = B.leftCols(m) * es.eigenvectors()(Eigen::all, good);
+                all_lam_.clear();
+                for (size_t q = 0; q < good.size(); ++q) {
+                    const double l = sigma + 1.0 / th[good[q]];
+                    all_lam_.push_back(l);
+                    lam.push_back(l);
+                    vec.push_back(X.col(Eigen::Index(q)).cwiseQuotient(p_.sm));
+                }
+#ifdef SMSH_PROFILE
+                std::fprintf(stderr, "lanczos sigma %g want %ld ops %ld\n", sigma, long(want), long(m));
+#endif
+                return true;
+            }
+            next = m + std::max<Eigen::Index>(4, Eigen::Index(want) / 8);
+        }
+        return false;
+    }
+
+    // One run for `want` pairs nearest sigma (window half-width `half`); appends the
+    // converged pairs.
+    void run(const Factor &f, double sigma, double half, const MatrixXd &Q, int64_t want,
+             std::vector<double> &lam, std::vector<VectorXd> &vec) {
         const Eigen::Index n = p_.n();
         const Eigen::Index room = n - Q.cols();
         if (want <= 0) return;
+        if (lanczos(f, sigma, half, Q, want, lam, vec)) return;
         Eigen::Index nev = Eigen::Index(want + std::max<int64_t>(8, want / 4));
         nev = std::min(nev, room - 2);
         if (nev < want) solver_failed("the problem is too small for a Lanczos run");
