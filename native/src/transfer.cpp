@@ -298,7 +298,19 @@ class Factor {
         SpMat Ap(A.rows(), A.cols());
         Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(ord->P);
         Eigen::SimplicialLDLT<SpMat, Eigen::Lower, Eigen::NaturalOrdering<int64_t>> ldlt(Ap);
-        if (ldlt.info() != Eigen::Success) invalid("the transfer's matrix cannot be factored");
+        if (ldlt.info() != Eigen::Success) {
+            // An exactly zero pivot: the matrix is positive definite in exact arithmetic
+            // but rounding made it singular (a part of slivers only: its minimiser is
+            // ill-determined). Regularised by 1e-13 of the largest diagonal entry, which
+            // moves a well-determined solution by rounding only.
+            double dmax = 0.0;
+            for (Eigen::Index j = 0; j < Ap.outerSize(); ++j) dmax = std::max(dmax, std::abs(Ap.coeff(j, j)));
+            SpMat shift(Ap.rows(), Ap.cols());
+            shift.setIdentity();
+            Ap += (1e-13 * (dmax > 0 ? dmax : 1.0)) * shift;
+            ldlt.compute(Ap);
+            if (ldlt.info() != Eigen::Success) invalid("the transfer's matrix cannot be factored");
+        }
         const SpMat L = ldlt.matrixL().nestedExpression();  // strictly lower, by column
         Lp_.resize(n_ + 1);
         Li_.clear();

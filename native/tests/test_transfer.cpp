@@ -93,6 +93,12 @@ void expect_status(smsh_status want, const std::function<void()> &fn, const char
     }
 }
 
+bool all_of_finite(const Eigen::SparseMatrix<double> &S) {
+    for (Eigen::Index k = 0; k < S.nonZeros(); ++k)
+        if (!std::isfinite(S.valuePtr()[k])) return false;
+    return true;
+}
+
 // ------------------------------------------------------------- stiffness and mass
 
 void check_laplacian(const std::string &name) {
@@ -338,6 +344,84 @@ TEST(TransferDetail, Defences) {
     DetailTransfer plain(K, F, kept, Fg, map, false);
     plain.set_rest(R);
     EXPECT_LT(rel_error(plain.apply(R), K, diagonal(K)), 1e-9);
+}
+
+// ------------------------------------------------------------- robustness
+
+// Random small meshes full of defects (repeated corners, coincident and collinear
+// corners, tiny and huge scales, isolated vertices): every call returns finite values
+// or fails with SMSH_ERR_CORRUPT, never anything else (and never a crash, under ASan).
+TEST(TransferRobustness, RandomDefectiveMeshes) {
+    uint64_t state = 0x9E3779B97F4A7C15ull;
+    auto next = [&] {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        return state;
+    };
+    auto uniform = [&] { return double(next() >> 11) * 0x1.0p-53; };
+    int ok = 0, corrupt = 0;
+    for (int trial = 0; trial < 300; ++trial) {
+        const uint32_t V = 3 + uint32_t(next() % 12), T = 1 + uint32_t(next() % 20);
+        const double scales[] = {1.0, 1e-150, 1e-300, 1e150, 1e300, 1e-10};
+        const double scale = scales[next() % 6];
+        Positions X(V, 3);
+        for (uint32_t v = 0; v < V; ++v)
+            for (int c = 0; c < 3; ++c) X(v, c) = (uniform() - 0.5) * scale;
+        if (next() % 3 == 0) X.row(1) = X.row(0);                      // coincident
+        if (next() % 3 == 0) X.row(2) = 0.5 * (X.row(0) + X.row(1));    // collinear
+        std::vector<uint32_t> F;
+        for (uint32_t t = 0; t < T; ++t)
+            for (int c = 0; c < 3; ++c) F.push_back(uint32_t(next() % V));
+        if (next() % 2) F[1] = F[0];  // a repeated corner
+        Positions P = X;
+        for (uint32_t v = 0; v < V; ++v) P(v, 0) += 0.1 * scale * uniform();
+        const uint32_t g = 3 + uint32_t(next() % (V - 2));
+        std::vector<uint32_t> kept;
+        for (uint32_t v = 0; v < V && kept.size() < g; ++v) kept.push_back(v);
+        std::vector<uint32_t> Fg;
+        for (uint32_t t = 0; t < 1 + T / 2; ++t)
+            for (int c = 0; c < 3; ++c) Fg.push_back(uint32_t(next() % kept.size()));
+        GhostMap map;
+        map.P.resize(V, Eigen::Index(kept.size()));
+        std::vector<Eigen::Triplet<double>> trip;
+        for (uint32_t v = 0; v < V; ++v) trip.emplace_back(int(v), int(v % kept.size()), 1.0);
+        map.P.setFromTriplets(trip.begin(), trip.end());
+        for (uint32_t t = 0; t < T; ++t)
+            map.gt.push_back(int64_t(next() % (Fg.size() / 3 + 1)) - 1);
+        Positions R(Eigen::Index(kept.size()), 3), G(Eigen::Index(kept.size()), 3);
+        for (size_t i = 0; i < kept.size(); ++i) {
+            R.row(Eigen::Index(i)) = X.row(kept[i]);
+            G.row(Eigen::Index(i)) = P.row(kept[i]);
+        }
+        try {
+            const auto S = stiffness(X, F);
+            EXPECT_TRUE(all_of_finite(S));
+            EXPECT_TRUE(lumped_mass(X, F, int(next() % 2)).allFinite());
+            DeformationTransfer dt(X, F);
+            dt.set_source(X);
+            EXPECT_TRUE(dt.apply(P).allFinite());
+            DetailTransfer dtr(X, F, kept, Fg, map, next() % 2 == 0);
+            dtr.set_rest(R);
+            EXPECT_TRUE(dtr.apply(G).allFinite());
+            ++ok;
+        } catch (const Error &e) {
+            EXPECT_EQ(e.status, SMSH_ERR_CORRUPT) << e.message;
+            if (std::getenv("SMSH_TRANSFER_VERBOSE")) {
+                std::printf("scale %g: %s\n", scale, e.message.c_str());
+                if (e.message.find("factored") != std::string::npos) {
+                    std::printf("X");
+                    for (Eigen::Index k = 0; k < X.size(); ++k) std::printf(" %.17g", X.data()[k]);
+                    std::printf("\nF");
+                    for (uint32_t f : F) std::printf(" %u", f);
+                    std::printf("\n");
+                }
+            }
+            ++corrupt;
+        }
+    }
+    std::printf("[ random meshes ] %d decoded, %d CorruptStreamError\n", ok, corrupt);
+    EXPECT_GT(ok, 100);
 }
 
 // ------------------------------------------------------------- timing (opt-in)
