@@ -1,10 +1,15 @@
 // The cotangent stiffness and lumped mass, deformation transfer and detail transfer of
 // docs/format.md "Decoding procedure" (n-dt, issue 21). Internal to libsmsh.
 //
-// Every function checks its inputs (finite positions, face indices in range, matching
-// shapes) and its results (finite): a defect is smsh::fail(SMSH_ERR_CORRUPT,
-// "stream decodes to invalid data: ..."), as the Python decoder's guard raises
-// CorruptStreamError; a failed factorisation is the same error, never a crash.
+// Every function checks its inputs (finite positions, face indices in range) and its
+// results (finite): a defect is smsh::fail(SMSH_ERR_CORRUPT, "stream decodes to invalid
+// data: ..."), as the Python decoder's guard raises CorruptStreamError; a caller's shape
+// mismatch (rows, a GhostMap of other sizes, apply before set_source / set_rest) is
+// SMSH_ERR_INTERNAL. A matrix that rounding makes singular is regularised (1e-13 of its
+// largest diagonal), never a crash. The sparse LDL^T uses Eigen's AMD ordering, cached
+// per thread for the last pattern (the clusters of a stream usually share it).
+//
+// apply() is const and thread-safe: several threads may transfer frames of one object.
 #pragma once
 
 #include <cstdint>
