@@ -424,14 +424,18 @@ class Slicer {
         for (Eigen::Index k = 0; k < maxdim; ++k) {
             op.perform_op(B.col(k).data(), w.data());
             const double n0 = w.norm();
-            // two passes of classical Gram-Schmidt against the whole basis
+            // classical Gram-Schmidt against the whole basis, a second pass when the
+            // first cancelled much (DGKS: |w| < |w0| / sqrt 2)
             c.head(k + 1).noalias() = B.leftCols(k + 1).transpose() * w;
             w.noalias() -= B.leftCols(k + 1) * c.head(k + 1);
             alpha[k] = c[k];
-            c.head(k + 1).noalias() = B.leftCols(k + 1).transpose() * w;
-            w.noalias() -= B.leftCols(k + 1) * c.head(k + 1);
-            alpha[k] += c[k];
             double r = w.norm();
+            if (r < 0.7071 * n0) {
+                c.head(k + 1).noalias() = B.leftCols(k + 1).transpose() * w;
+                w.noalias() -= B.leftCols(k + 1) * c.head(k + 1);
+                alpha[k] += c[k];
+                r = w.norm();
+            }
             if (r <= 1e-10 * n0) {  // an invariant subspace: go on from a fresh direction
                 B.col(k + 1) = fresh(k + 1, uint64_t(seed_++) + 1000);
                 r = 0;
