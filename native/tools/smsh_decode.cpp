@@ -534,6 +534,21 @@ struct TempOut {
         return m;
     }
 
+    bool write_at(const void *p, size_t n, off_t at) {
+        const char *c = static_cast<const char *>(p);
+        while (n) {
+            ssize_t w = ::pwrite(fd, c, n, at);
+            if (w < 0) {
+                if (errno == EINTR) continue;
+                return false;
+            }
+            c += w;
+            n -= size_t(w);
+            at += off_t(w);
+        }
+        return true;
+    }
+
     bool write_all(const void *p, size_t n) {
         const char *c = static_cast<const char *>(p);
         while (n) {
@@ -728,51 +743,60 @@ int decode_to_file(const DecodeOptions &o) {
         return error(5, o.output + ": cannot write: " + std::strerror(e));
     };
     if (!head.empty() && !tmp.write_all(head.data(), head.size())) return write_fail(errno);
-    // a run of frames of one cluster per call (the handle keeps that cluster's state),
-    // at most ~8 MiB of positions at once
+    // cluster by cluster (the handle keeps one cluster's state: frames of a cluster are
+    // rarely contiguous in time), runs of a cluster's consecutive frames per call, at
+    // most ~8 MiB of positions at once, each written at its place in the file
     const size_t per_frame = size_t(V) * 3;
+    const size_t value_bytes = kind == Kind::F64 ? 8 : 4;
     const int64_t chunk = std::max<int64_t>(1, int64_t((size_t(8) << 20) / std::max<size_t>(1, per_frame * 8)));
     std::vector<double> X64;
     std::vector<float> X32;
-    for (int64_t f = first; f < first + count;) {
+    std::vector<int32_t> order;  // clusters in the order of their first frame in the range
+    for (int64_t f = first; f < first + count; ++f) {
         int32_t c = smsh_frame_cluster(s, uint32_t(f));
-        int64_t e = f + 1;
-        while (e < first + count && e - f < chunk && smsh_frame_cluster(s, uint32_t(e)) == c) ++e;
-        size_t values = size_t(e - f) * per_frame;
-        const void *bytes;
-        size_t nbytes;
-        if (kind == Kind::F64) {
-            X64.resize(values);
-            st = smsh_decode_frames(s, uint32_t(f), uint32_t(e - f), X64.data(), values);
-            if (!kLittleEndian)
-                for (double &x : X64) {
-                    uint64_t u;
-                    std::memcpy(&u, &x, 8);
-                    u = __builtin_bswap64(u);
-                    std::memcpy(&x, &u, 8);
-                }
-            bytes = X64.data();
-            nbytes = values * 8;
-        } else {
-            X32.resize(values);
-            st = smsh_decode_frames_f32(s, uint32_t(f), uint32_t(e - f), X32.data(), values);
-            if ((kind == Kind::MDD) == kLittleEndian)
-                for (float &x : X32) {
-                    uint32_t u;
-                    std::memcpy(&u, &x, 4);
-                    u = __builtin_bswap32(u);
-                    std::memcpy(&x, &u, 4);
-                }
-            bytes = X32.data();
-            nbytes = values * 4;
-        }
-        if (st != SMSH_OK) {
-            tmp.discard();
-            return error(smsh_status_exit_code(st), status_line(st));
-        }
-        if (!tmp.write_all(bytes, nbytes)) return write_fail(errno);
-        f = e;
+        if (std::find(order.begin(), order.end(), c) == order.end()) order.push_back(c);
     }
+    for (int32_t c : order)
+        for (int64_t f = first; f < first + count;) {
+            if (smsh_frame_cluster(s, uint32_t(f)) != c) {
+                ++f;
+                continue;
+            }
+            int64_t e = f + 1;
+            while (e < first + count && e - f < chunk && smsh_frame_cluster(s, uint32_t(e)) == c) ++e;
+            size_t values = size_t(e - f) * per_frame;
+            const void *bytes;
+            if (kind == Kind::F64) {
+                X64.resize(values);
+                st = smsh_decode_frames(s, uint32_t(f), uint32_t(e - f), X64.data(), values);
+                if (!kLittleEndian)
+                    for (double &x : X64) {
+                        uint64_t u;
+                        std::memcpy(&u, &x, 8);
+                        u = __builtin_bswap64(u);
+                        std::memcpy(&x, &u, 8);
+                    }
+                bytes = X64.data();
+            } else {
+                X32.resize(values);
+                st = smsh_decode_frames_f32(s, uint32_t(f), uint32_t(e - f), X32.data(), values);
+                if ((kind == Kind::MDD) == kLittleEndian)
+                    for (float &x : X32) {
+                        uint32_t u;
+                        std::memcpy(&u, &x, 4);
+                        u = __builtin_bswap32(u);
+                        std::memcpy(&x, &u, 4);
+                    }
+                bytes = X32.data();
+            }
+            if (st != SMSH_OK) {
+                tmp.discard();
+                return error(smsh_status_exit_code(st), status_line(st));
+            }
+            const off_t at = off_t(head.size() + size_t(f - first) * per_frame * value_bytes);
+            if (!tmp.write_at(bytes, values * value_bytes, at)) return write_fail(errno);
+            f = e;
+        }
     return tmp.commit(o.output, o.force);
 }
 

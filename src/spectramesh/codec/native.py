@@ -352,18 +352,16 @@ class NativeStream:
         self._check(st)
         return X
 
-    def runs(self, frames: np.ndarray, chunk: int | None = None) -> Iterator[tuple[int, int]]:
-        """``(first, count)`` runs of consecutive frames of one cluster covering the sorted
-        unique ``frames``, at most ``chunk`` frames each (default ~8 MiB of positions)."""
-        if chunk is None:
-            chunk = max(1, (8 << 20) // max(1, 24 * self.n_vertices))
-        labels = self.labels
+    def runs(self, frames: np.ndarray) -> Iterator[tuple[int, int]]:
+        """``(first, count)`` runs of consecutive frames covering the sorted unique
+        ``frames``: one ``smsh_decode_frames`` call each, which decodes its frames cluster
+        by cluster (a cluster's frames are rarely contiguous in time: runs of one
+        cluster would rebuild its basis each time the labels alternate)."""
         frames = np.asarray(frames, dtype=np.int64)
         i = 0
         while i < frames.size:
             j = i + 1
-            while (j < frames.size and j - i < chunk and frames[j] == frames[j - 1] + 1
-                   and labels[frames[j]] == labels[frames[i]]):
+            while j < frames.size and frames[j] == frames[j - 1] + 1:
                 j += 1
             yield int(frames[i]), j - i
             i = j
@@ -415,14 +413,12 @@ def decode(data, *, frames=None, progress=False, limits: DecodeLimits | None = N
         want = np.unique(sel)
         out = np.empty((want.size, s.n_vertices, 3))
         runs = list(s.runs(want))
-        labels = s.labels
-        last = {int(labels[f]): i for i, (f, _) in enumerate(runs)}  # a cluster's last run
-        bar = progress_bar(progress, "decode", len(last))
+        bar = progress_bar(progress, "decode", len(runs))
         at = 0
-        for i, (first, count) in enumerate(runs):
+        for first, count in runs:
             out[at:at + count] = s.frames(first, count)
             at += count
-            if bar and last[int(labels[first])] == i:
+            if bar:
                 bar.update()
         if bar:
             bar.close()
