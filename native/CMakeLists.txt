@@ -30,7 +30,8 @@ add_library(smsh_objects OBJECT
 target_include_directories(smsh_objects PUBLIC include PRIVATE src)
 # The numerics (docs/format.md "Decoding procedure"): Eigen 3.4, header-only (Debian libeigen3-dev)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-target_link_libraries(smsh_objects PUBLIC Eigen3::Eigen)
+find_package(Threads REQUIRED)
+target_link_libraries(smsh_objects PUBLIC Eigen3::Eigen Threads::Threads)
 # n-keys: one IEEE operation at a time (no fused multiply-add): bit-exact with the Python
 set_source_files_properties(src/motion.cpp src/keyframes.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
@@ -43,7 +44,7 @@ set_source_files_properties(src/correspondence.cpp PROPERTIES COMPILE_OPTIONS -f
 
 add_library(smsh SHARED $<TARGET_OBJECTS:smsh_objects>)
 target_include_directories(smsh PUBLIC include)
-target_link_libraries(smsh PRIVATE Eigen3::Eigen)
+target_link_libraries(smsh PRIVATE Eigen3::Eigen Threads::Threads)
 set_target_properties(smsh PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION 0)
 
 add_executable(smsh-decode tools/smsh_decode.cpp)

@@ -234,6 +234,11 @@ smsh_status smsh_decode_frames(smsh_stream *stream, uint32_t first, uint32_t cou
 /* The same into a float buffer (computed in double, rounded at the end). */
 smsh_status smsh_decode_frames_f32(smsh_stream *stream, uint32_t first, uint32_t count,
                                    float *out, size_t n_values);
+/* Threads for the clusters of one smsh_decode_frames call (default 1: the caller's
+ * thread only; 0: one per core). Each thread holds one cluster's state, so memory grows
+ * with the count (smsh_decode_cost's memory_per_worker each); the frames are the same
+ * whatever the count. A defect is reported as the first cluster's in frame order. */
+smsh_status smsh_set_threads(smsh_stream *stream, uint32_t threads);
 
 #if defined(__GNUC__)
 #pragma GCC visibility pop

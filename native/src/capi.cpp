@@ -7,6 +7,7 @@
 #include "keys.hpp"  // n-keys
 #include "frames.hpp"  // vertex positions (lead)
 #include <memory>
+#include <thread>
 
 struct smsh_stream {
     std::vector<uint8_t> bytes;
@@ -16,6 +17,7 @@ struct smsh_stream {
     std::vector<std::pair<std::string, uint64_t>> budget;
     smsh_cost cost{};
     std::unique_ptr<smsh::FrameDecoder> frames;  // built at the first frame decode, kept
+    size_t threads = 1;
 };
 
 namespace {
@@ -416,6 +418,7 @@ smsh_status decode_frames(smsh_stream *s, uint32_t first, uint32_t count, T *out
     if (!out) return set_error(SMSH_ERR_INVALID_ARGUMENT, std::string(fn) + ": out is NULL");
     return guarded([&] {
         if (!s->frames) s->frames = std::make_unique<smsh::FrameDecoder>(s->single, s->ghost ? &s->g : nullptr);
+        s->frames->set_threads(s->threads);
         try {
             s->frames->decode(first, count, out);
         } catch (...) {
@@ -434,6 +437,12 @@ smsh_status smsh_decode_frames(smsh_stream *s, uint32_t first, uint32_t count, d
 
 smsh_status smsh_decode_frames_f32(smsh_stream *s, uint32_t first, uint32_t count, float *out, size_t n_values) {
     return decode_frames(s, first, count, out, n_values, "smsh_decode_frames_f32");
+}
+
+smsh_status smsh_set_threads(smsh_stream *s, uint32_t threads) {
+    if (!s) return set_error(SMSH_ERR_INVALID_ARGUMENT, "smsh_set_threads: stream is NULL");
+    s->threads = threads ? threads : std::max(1u, std::thread::hardware_concurrency());
+    return SMSH_OK;
 }
 
 }  // extern "C"

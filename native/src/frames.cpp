@@ -2,6 +2,9 @@
 #include "frames.hpp"
 
 #include <algorithm>
+#include <atomic>
+#include <exception>
+#include <thread>
 #include <cmath>
 #include <string>
 
@@ -184,6 +187,13 @@ struct SingleDecoder {
     ClusterState &cluster(uint64_t j) {
         if (state && state->j == j) return *state;
         state.reset();  // one cluster's working set at a time
+        state = build(j);
+        return *state;
+    }
+
+    // The state of cluster j (touches nothing of this decoder: threads build several
+    // at once; the vertex-domain traversal must have been made first).
+    std::unique_ptr<ClusterState> build(uint64_t j) const {
         auto st = std::make_unique<ClusterState>();
         const Cluster &c = s.clusters[j];
         const Section &cs = need_section(s.container, TAG_COEFFICIENTS, j);
@@ -196,7 +206,8 @@ struct SingleDecoder {
         st->mask = &c.transfer;
         const std::string where = "COEFFICIENTS (cluster " + std::to_string(j) + ")";
         if (c.tool == SMSH_TOOL_VERTEX_PCA) {
-            st->coef = decode_cluster_coefficients(c, j, cs.payload, cs.offset, nullptr, &vertex_traversal());
+            if (!has_mesh_traversal) fail(SMSH_ERR_INTERNAL, "the vertex-domain traversal was not made");
+            st->coef = decode_cluster_coefficients(c, j, cs.payload, cs.offset, nullptr, &mesh_traversal);
         } else {
             const Positions &K = keys[j];
             st->K = K;
@@ -242,13 +253,17 @@ struct SingleDecoder {
                 st->reimpose = (s.params.decoder & 2) != 0;
             }
         }
-        state = std::move(st);
-        return *state;
+        return st;
     }
 
     // World positions of frame f (motion, isolated vertices and origin applied).
     void world(uint32_t f, Positions &X) {
-        ClusterState &st = cluster(s.labels[f]);
+        if (s.clusters[s.labels[f]].tool == SMSH_TOOL_VERTEX_PCA) vertex_traversal();
+        world(f, X, cluster(s.labels[f]));
+    }
+
+    // The same with the cluster's state given (const: safe from several threads).
+    void world(uint32_t f, Positions &X, const ClusterState &st) const {
         st.frame(f, X);
         const double *R = motion.R.data() + 9 * size_t(f), *t = motion.t.data() + 3 * size_t(f);
         const double *o = s.params.origin;
@@ -314,6 +329,7 @@ struct GhostDecoder {
 }  // namespace
 
 struct FrameDecoder::Impl {
+    size_t threads = 1;
     std::unique_ptr<SingleDecoder> single;
     std::unique_ptr<GhostDecoder> ghost;
     uint64_t V = 0;
@@ -330,6 +346,8 @@ FrameDecoder::FrameDecoder(const Single &s, const Ghost *g) : p_(std::make_uniqu
 }
 
 FrameDecoder::~FrameDecoder() = default;
+
+void FrameDecoder::set_threads(size_t n) { p_->threads = std::max<size_t>(1, n); }
 
 namespace {
 
@@ -364,11 +382,42 @@ void FrameDecoder::decode(uint32_t first, uint32_t count, T *out) {
     const size_t n = size_t(p_->V) * 3;
     if (p_->single) {
         SingleDecoder &d = *p_->single;
-        for (const auto &grp : groups(first, count, d.s.labels))
-            for (uint32_t f : grp) {
-                d.world(f, X);
-                put(X, out + size_t(f - first) * n);
+        const auto gs = groups(first, count, d.s.labels);
+        const size_t threads = std::min<size_t>(gs.size(), p_->threads);
+        if (threads <= 1) {
+            for (const auto &grp : gs)
+                for (uint32_t f : grp) {
+                    d.world(f, X);
+                    put(X, out + size_t(f - first) * n);
+                }
+            return;
+        }
+        // clusters in parallel, each thread one cluster's state at a time
+        for (const auto &grp : gs)
+            if (d.s.clusters[d.s.labels[grp[0]]].tool == SMSH_TOOL_VERTEX_PCA) d.vertex_traversal();
+        d.state.reset();
+        std::atomic<size_t> next{0};
+        std::vector<std::exception_ptr> errors(gs.size());
+        auto work = [&] {
+            Positions Y;
+            for (size_t i; (i = next++) < gs.size();) {
+                try {
+                    std::unique_ptr<ClusterState> st = d.build(d.s.labels[gs[i][0]]);
+                    for (uint32_t f : gs[i]) {
+                        d.world(f, Y, *st);
+                        put(Y, out + size_t(f - first) * n);
+                    }
+                } catch (...) {
+                    errors[i] = std::current_exception();
+                }
             }
+        };
+        std::vector<std::thread> pool;
+        for (size_t t = 1; t < threads; ++t) pool.emplace_back(work);
+        work();
+        for (std::thread &t : pool) t.join();
+        for (const std::exception_ptr &e : errors)  // the first cluster's defect, as in order
+            if (e) std::rethrow_exception(e);
         return;
     }
     GhostDecoder &gd = *p_->ghost;

@@ -21,6 +21,9 @@ class FrameDecoder {
     FrameDecoder(const Single &s, const Ghost *g);
     ~FrameDecoder();
 
+    // Decode the clusters of one call on up to n threads (1: the caller's thread only).
+    void set_threads(size_t n);
+
     // Frames first .. first + count - 1, world positions, into out (count x V x 3).
     template <class T>
     void decode(uint32_t first, uint32_t count, T *out);

@@ -756,13 +756,21 @@ int decode_to_file(const DecodeOptions &o) {
         int32_t c = smsh_frame_cluster(s, uint32_t(f));
         if (std::find(order.begin(), order.end(), c) == order.end()) order.push_back(c);
     }
+    // Output of up to 256 MiB (in doubles) is decoded by one call, the clusters on one
+    // thread per core (a cluster's state each); longer ranges cluster by cluster.
+    const bool whole = size_t(count) * per_frame * 8 <= (size_t(256) << 20);
+    if (whole) {
+        smsh_set_threads(s, 0);
+        order.assign(1, -1);
+    }
     for (int32_t c : order)
         for (int64_t f = first; f < first + count;) {
-            if (smsh_frame_cluster(s, uint32_t(f)) != c) {
+            if (!whole && smsh_frame_cluster(s, uint32_t(f)) != c) {
                 ++f;
                 continue;
             }
             int64_t e = f + 1;
+            if (whole) e = first + count;
             while (e < first + count && e - f < chunk && smsh_frame_cluster(s, uint32_t(e)) == c) ++e;
             size_t values = size_t(e - f) * per_frame;
             const void *bytes;

@@ -156,7 +156,7 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
     """
     lim = resolve_limits(limits, max_vertices=max_vertices, max_memory=max_memory)
     if resolve_engine(engine) == "native":
-        return native.decode(data, frames=frames, progress=progress, limits=lim)
+        return native.decode(data, frames=frames, progress=progress, workers=workers, limits=lim)
     if is_ghost_stream(data):  # the multi-resolution scheme (codec/ghost/)
         return decode_ghost(data, frames=frames, progress=progress, workers=workers,
                             limits=lim)

@@ -31,7 +31,7 @@ import numpy as np
 
 from .. import errors
 from ..animation import Animation
-from ..runtime.parallel import progress_bar
+from ..runtime.parallel import default_workers, progress_bar
 from .decoder import frame_selection
 from .limits import DecodeLimits, check_ghost_limits, check_limits, resolve_limits
 
@@ -139,6 +139,9 @@ def _declare(so: ctypes.CDLL) -> None:
         f = getattr(so, name, None)  # the frame decode: absent from builds before it
         if f is not None:
             f.argtypes, f.restype = [vp, u32, u32, ptr, sz], cint
+    f = getattr(so, "smsh_set_threads", None)  # absent from builds before it
+    if f is not None:
+        f.argtypes, f.restype = [vp, u32], cint
 
 
 def library() -> ctypes.CDLL:
@@ -371,7 +374,7 @@ class NativeStream:
 
 
 def _check_decode_limits(s: NativeStream, lim: DecodeLimits, sel: np.ndarray, *,
-                         streaming: bool) -> None:
+                         streaming: bool, workers: int = 1) -> None:
     """The Python decoder's limit checks, on the counts libsmsh read, in its order."""
     want = np.unique(sel)
     clusters = s.clusters()
@@ -388,15 +391,15 @@ def _check_decode_limits(s: NativeStream, lim: DecodeLimits, sel: np.ndarray, *,
         params = SimpleNamespace(n_vertices=s.n_vertices, n_frames=s.n_frames,
                                  n_faces=s.n_faces)
     check_limits(SimpleNamespace(params=params, labels=labels, clusters=clusters), lim,
-                 inner_sel, 1, streaming=streaming)
+                 inner_sel, workers, streaming=streaming)
 
 
-def decode(data, *, frames=None, progress=False, limits: DecodeLimits | None = None,
-           max_vertices: int | None = None, max_memory: int | str | None = None
-           ) -> Animation:
-    """Decode a stream with libsmsh: :func:`spectramesh.codec.decode`'s parameters (but
-    ``workers``: one thread), result and errors; ``progress`` counts the clusters as they
-    are done.
+def decode(data, *, frames=None, progress=False, workers: int | None = None,
+           limits: DecodeLimits | None = None, max_vertices: int | None = None,
+           max_memory: int | str | None = None) -> Animation:
+    """Decode a stream with libsmsh: :func:`spectramesh.codec.decode`'s parameters
+    (``workers``: threads, one cluster each at a time; default as the Python decoder's
+    worker processes), result and errors; ``progress`` counts the calls as they are done.
 
     Raises
     ------
@@ -408,7 +411,12 @@ def decode(data, *, frames=None, progress=False, limits: DecodeLimits | None = N
         sel = frame_selection(frames, s.n_frames)
         if sel.size == 0:
             raise errors.UsageError("no frame selected")
-        _check_decode_limits(s, lim, sel, streaming=False)
+        # the clusters on threads, as many as the Python decoder's worker processes
+        n_jobs = len(np.unique(s.labels[sel])) if s.ghost() is None else 1
+        threads = default_workers(n_jobs) if workers is None else max(1, int(workers))
+        _check_decode_limits(s, lim, sel, streaming=False, workers=threads)
+        if hasattr(s._so, "smsh_set_threads"):
+            s._check(s._so.smsh_set_threads(s._h, threads))
         faces = s.faces()  # first, as the Python Decoder: a damaged CONNECTIVITY says so
         want = np.unique(sel)
         out = np.empty((want.size, s.n_vertices, 3))
