@@ -45,6 +45,9 @@ constexpr uint64_t kMaxMemory = uint64_t(8) << 20;
 // What the target allocates for an output buffer of its own (values); a bigger output
 // (a count the stream may legitimately state) is not requested.
 constexpr uint64_t kMaxOutput = uint64_t(1) << 21;
+// smsh_decode_frames only for a basis of at most this many values (vertices x bases):
+// the eigen-solver's cost grows as V k^2 and is sanitized here.
+constexpr uint64_t kMaxDecode = uint64_t(1) << 15;
 
 [[noreturn]] void violation(const char *what, const char *detail = "") {
     std::fprintf(stderr, "fuzz_smsh: invariant violated: %s %s\n", what, detail);
@@ -71,7 +74,7 @@ void finite(const double *x, size_t n, const char *what) {
         if (!std::isfinite(x[i])) violation("non-finite value in", what);
 }
 
-void read_all(smsh_stream *s) {
+void read_all(smsh_stream *s, uint64_t pick) {
     // header, counts and metadata
     int major = -1, minor = -1;
     smsh_format_version(s, &major, &minor);
@@ -164,25 +167,25 @@ void read_all(smsh_stream *s) {
                 finite(keys.data(), size_t(n), "key-frames");
         }
     }
-    // vertex positions
-    if (smsh_decode_frames) {
-        const uint64_t N = uint64_t(V) * 3;
-        const uint32_t first[] = {0, F - 1, F / 2};
-        const uint32_t count[] = {1, 1, F - F / 2 < 4 ? F - F / 2 : 4};
-        std::vector<double> x;
-        for (int i = 0; i < 3; ++i) {
-            const uint64_t n = N * count[i];
-            if (n > kMaxOutput) continue;
-            x.assign(size_t(n), 0.0);
-            if (!ok(smsh_decode_frames(s, first[i], count[i], x.data(), size_t(n)), "smsh_decode_frames"))
-                break;  // a defect found once is found again: stop here
+    // vertex positions: one cluster an input (a frame chosen by the bytes, then its
+    // neighbour and the same frame as float, which the handle's cluster state serves), and
+    // only a small decode (kMaxDecode: one input must stay within milliseconds)
+    if (smsh_decode_frames && cost.vertices_x_bases <= kMaxDecode && uint64_t(V) * 3 <= kMaxOutput) {
+        const size_t N = size_t(V) * 3;
+        const uint32_t f = uint32_t(pick % F);
+        const uint32_t count = (f + 1 < F && smsh_frame_cluster(s, f + 1) == smsh_frame_cluster(s, f)) ? 2 : 1;
+        std::vector<double> x(N * count);
+        if (ok(smsh_decode_frames(s, f, count, x.data(), x.size()), "smsh_decode_frames")) {
             finite(x.data(), x.size(), "decoded positions");
-        }
-        if (smsh_decode_frames_f32 && N <= kMaxOutput) {
-            std::vector<float> y(static_cast<size_t>(N));
-            if (ok(smsh_decode_frames_f32(s, 0, 1, y.data(), y.size()), "smsh_decode_frames_f32"))
-                for (float v : y)
-                    if (!std::isfinite(v)) violation("non-finite float position");
+            if (smsh_decode_frames_f32) {
+                std::vector<float> y(N);
+                if (!ok(smsh_decode_frames_f32(s, f, 1, y.data(), y.size()), "smsh_decode_frames_f32"))
+                    violation("the float decode of a frame that decoded failed");
+                // (a position beyond the float range rounds to an infinity: not checked)
+                for (size_t i = 0; i < N; ++i)
+                    if (std::fabs(x[i]) < 3e38 && std::fabs(double(y[i]) - x[i]) > 1e-6 * (1 + std::fabs(x[i])))
+                        violation("float and double decodes differ");
+            }
         }
     }
 }
@@ -346,7 +349,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         return 0;
     }
     if (!s) violation("smsh_open returned OK without a handle");
-    read_all(s);
+    read_all(s, size ? uint64_t(data[size / 2]) * 257 + data[size - 1] : 0);
     smsh_close(s);
     return 0;
 }
