@@ -93,6 +93,12 @@ void expect_status(smsh_status want, const std::function<void()> &fn, const char
     }
 }
 
+bool all_of_finite(const Eigen::SparseMatrix<double> &S) {
+    for (Eigen::Index k = 0; k < S.nonZeros(); ++k)
+        if (!std::isfinite(S.valuePtr()[k])) return false;
+    return true;
+}
+
 // ------------------------------------------------------------- stiffness and mass
 
 void check_laplacian(const std::string &name) {
@@ -254,8 +260,8 @@ GhostMap ghost_map(const Arrays &a, Eigen::Index V, Eigen::Index g) {
     return m;
 }
 
-TEST(TransferDetail, BumpySphere) {
-    const Arrays a = load("detail_sphere");
+void check_detail(const std::string &name) {
+    const Arrays a = load(name);
     const Positions K = a.pos("K"), R = a.pos("R");
     const auto F = a.u32("faces"), kept = a.u32("kept"), Fg = a.u32("ghost_faces");
     const GhostMap map = ghost_map(a, K.rows(), Eigen::Index(kept.size()));
@@ -268,15 +274,31 @@ TEST(TransferDetail, BumpySphere) {
             const Positions want = a.pos("X" + std::to_string(i) + "_" + std::to_string(reimpose));
             const Positions got = dt.apply(G);
             const double err = rel_error(got, want, diag);
-            std::printf("[ detail_sphere ] reimpose %d frame %lld: max |C++ - Python| = %.3g of "
-                        "the diagonal\n", reimpose, (long long)i, err);
-            EXPECT_LT(err, 1e-9) << "reimpose " << reimpose << " frame " << i;
+            std::printf("[ %s ] reimpose %d frame %lld: max |C++ - Python| = %.3g of the "
+                        "diagonal\n", name.c_str(), reimpose, (long long)i, err);
+            EXPECT_LT(err, 1e-9) << name << " reimpose " << reimpose << " frame " << i;
             if (reimpose) {
                 for (size_t v = 0; v < kept.size(); ++v)
                     EXPECT_LT((got.row(kept[v]) - G.row(Eigen::Index(v))).norm(), 1e-9 * diag);
             }
         }
     }
+}
+
+TEST(TransferDetail, BumpySphere) { check_detail("detail_sphere"); }
+// two components, zero-area and repeated-corner faces, and the unreferenced vertex 53
+// left out of the ghost: a zero row of P (no anchor), held at K by the prior alone
+TEST(TransferDetail, SpecialCases) {
+    check_detail("detail_special");
+    const Arrays a = load("detail_special");
+    const Positions K = a.pos("K");
+    const auto kept = a.u32("kept");
+    const GhostMap map = ghost_map(a, K.rows(), Eigen::Index(kept.size()));
+    EXPECT_EQ(map.P.row(53).nonZeros(), 0);
+    DetailTransfer dt(K, a.u32("faces"), kept, a.u32("ghost_faces"), map, true);
+    dt.set_rest(a.pos("R"));
+    const Positions X = dt.apply(a.pos("G1"));
+    EXPECT_LT((X.row(53) - K.row(53)).norm(), 1e-12 * diagonal(K));
 }
 
 TEST(TransferDetail, Defences) {
@@ -324,6 +346,84 @@ TEST(TransferDetail, Defences) {
     EXPECT_LT(rel_error(plain.apply(R), K, diagonal(K)), 1e-9);
 }
 
+// ------------------------------------------------------------- robustness
+
+// Random small meshes full of defects (repeated corners, coincident and collinear
+// corners, tiny and huge scales, isolated vertices): every call returns finite values
+// or fails with SMSH_ERR_CORRUPT, never anything else (and never a crash, under ASan).
+TEST(TransferRobustness, RandomDefectiveMeshes) {
+    uint64_t state = 0x9E3779B97F4A7C15ull;
+    auto next = [&] {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        return state;
+    };
+    auto uniform = [&] { return double(next() >> 11) * 0x1.0p-53; };
+    int ok = 0, corrupt = 0;
+    for (int trial = 0; trial < 300; ++trial) {
+        const uint32_t V = 3 + uint32_t(next() % 12), T = 1 + uint32_t(next() % 20);
+        const double scales[] = {1.0, 1e-150, 1e-300, 1e150, 1e300, 1e-10};
+        const double scale = scales[next() % 6];
+        Positions X(V, 3);
+        for (uint32_t v = 0; v < V; ++v)
+            for (int c = 0; c < 3; ++c) X(v, c) = (uniform() - 0.5) * scale;
+        if (next() % 3 == 0) X.row(1) = X.row(0);                      // coincident
+        if (next() % 3 == 0) X.row(2) = 0.5 * (X.row(0) + X.row(1));    // collinear
+        std::vector<uint32_t> F;
+        for (uint32_t t = 0; t < T; ++t)
+            for (int c = 0; c < 3; ++c) F.push_back(uint32_t(next() % V));
+        if (next() % 2) F[1] = F[0];  // a repeated corner
+        Positions P = X;
+        for (uint32_t v = 0; v < V; ++v) P(v, 0) += 0.1 * scale * uniform();
+        const uint32_t g = 3 + uint32_t(next() % (V - 2));
+        std::vector<uint32_t> kept;
+        for (uint32_t v = 0; v < V && kept.size() < g; ++v) kept.push_back(v);
+        std::vector<uint32_t> Fg;
+        for (uint32_t t = 0; t < 1 + T / 2; ++t)
+            for (int c = 0; c < 3; ++c) Fg.push_back(uint32_t(next() % kept.size()));
+        GhostMap map;
+        map.P.resize(V, Eigen::Index(kept.size()));
+        std::vector<Eigen::Triplet<double>> trip;
+        for (uint32_t v = 0; v < V; ++v) trip.emplace_back(int(v), int(v % kept.size()), 1.0);
+        map.P.setFromTriplets(trip.begin(), trip.end());
+        for (uint32_t t = 0; t < T; ++t)
+            map.gt.push_back(int64_t(next() % (Fg.size() / 3 + 1)) - 1);
+        Positions R(Eigen::Index(kept.size()), 3), G(Eigen::Index(kept.size()), 3);
+        for (size_t i = 0; i < kept.size(); ++i) {
+            R.row(Eigen::Index(i)) = X.row(kept[i]);
+            G.row(Eigen::Index(i)) = P.row(kept[i]);
+        }
+        try {
+            const auto S = stiffness(X, F);
+            EXPECT_TRUE(all_of_finite(S));
+            EXPECT_TRUE(lumped_mass(X, F, int(next() % 2)).allFinite());
+            DeformationTransfer dt(X, F);
+            dt.set_source(X);
+            EXPECT_TRUE(dt.apply(P).allFinite());
+            DetailTransfer dtr(X, F, kept, Fg, map, next() % 2 == 0);
+            dtr.set_rest(R);
+            EXPECT_TRUE(dtr.apply(G).allFinite());
+            ++ok;
+        } catch (const Error &e) {
+            EXPECT_EQ(e.status, SMSH_ERR_CORRUPT) << e.message;
+            if (std::getenv("SMSH_TRANSFER_VERBOSE")) {
+                std::printf("scale %g: %s\n", scale, e.message.c_str());
+                if (e.message.find("factored") != std::string::npos) {
+                    std::printf("X");
+                    for (Eigen::Index k = 0; k < X.size(); ++k) std::printf(" %.17g", X.data()[k]);
+                    std::printf("\nF");
+                    for (uint32_t f : F) std::printf(" %u", f);
+                    std::printf("\n");
+                }
+            }
+            ++corrupt;
+        }
+    }
+    std::printf("[ random meshes ] %d decoded, %d CorruptStreamError\n", ok, corrupt);
+    EXPECT_GT(ok, 100);
+}
+
 // ------------------------------------------------------------- timing (opt-in)
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -340,27 +440,46 @@ TEST(TransferTiming, Samba) {
         const Positions K = a.pos("K"), S0 = a.pos("S0"), P = a.pos("P0"), want = a.pos("X0");
         const auto F = a.u32("faces");
         auto t0 = clock::now();
-        const auto S = stiffness(K, F);
-        const double ts = seconds_since(t0);
+        Eigen::SparseMatrix<double> S;
+        double ts = 1e9, tm = 1e9, tc = 1e9, tsrc = 1e9, tf = 1e9;
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            S = stiffness(K, F);
+            ts = std::min(ts, seconds_since(t0));
+        }
+        Eigen::VectorXd m;
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            m = lumped_mass(K, F, MASS_VORONOI);
+            tm = std::min(tm, seconds_since(t0));
+        }
+        // the first: with the AMD ordering; the others reuse it (same pattern)
         t0 = clock::now();
-        const auto m = lumped_mass(K, F, MASS_VORONOI);
-        const double tm = seconds_since(t0);
-        t0 = clock::now();
+        DeformationTransfer first(K, F);
+        const double tcold = seconds_since(t0);
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            DeformationTransfer again(K, F);
+            tc = std::min(tc, seconds_since(t0));
+        }
         DeformationTransfer dt(K, F);
-        const double tc = seconds_since(t0);
-        t0 = clock::now();
-        dt.set_source(S0);
-        const double tsrc = seconds_since(t0);
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            dt.set_source(S0);
+            tsrc = std::min(tsrc, seconds_since(t0));
+        }
         Positions X;
-        const int reps = 20;
-        t0 = clock::now();
-        for (int r = 0; r < reps; ++r) X = dt.apply(P);
-        const double tf = seconds_since(t0) / reps;
+        for (int r = 0; r < 20; ++r) {
+            t0 = clock::now();
+            X = dt.apply(P);
+            tf = std::min(tf, seconds_since(t0));
+        }
         const double err = rel_error(X, want, diagonal(K));
-        std::printf("[ samba %lld v, %zu f ] stiffness %.1f ms, mass %.1f ms; DT: factor %.1f ms, "
-                    "set_source %.1f ms, frame %.2f ms; max |C++ - Python| = %.3g of the "
-                    "diagonal\n", (long long)K.rows(), F.size() / 3, 1e3 * ts, 1e3 * tm,
-                    1e3 * tc, 1e3 * tsrc, 1e3 * tf, err);
+        std::printf("[ samba %lld v, %zu f ] (min of 5-20 runs) stiffness %.1f ms, mass %.1f ms; "
+                    "DT: target %.1f ms (first, with AMD: %.1f ms), set_source %.1f ms, frame "
+                    "%.2f ms; max |C++ - Python| = %.3g of the diagonal\n", (long long)K.rows(),
+                    F.size() / 3, 1e3 * ts, 1e3 * tm, 1e3 * tc, 1e3 * tcold, 1e3 * tsrc, 1e3 * tf,
+                    err);
         EXPECT_LT(err, 1e-9);
         EXPECT_GT(S.nonZeros() + m.size(), 0);
     }
@@ -369,17 +488,25 @@ TEST(TransferTiming, Samba) {
         const Positions K = a.pos("K"), R = a.pos("R"), G = a.pos("G0"), want = a.pos("X0_1");
         const auto F = a.u32("faces"), kept = a.u32("kept"), Fg = a.u32("ghost_faces");
         const GhostMap map = ghost_map(a, K.rows(), Eigen::Index(kept.size()));
+        double tc = 1e9, tr = 1e9, tf = 1e9;
         auto t0 = clock::now();
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            DetailTransfer again(K, F, kept, Fg, map, true);
+            tc = std::min(tc, seconds_since(t0));
+        }
         DetailTransfer dt(K, F, kept, Fg, map, true);
-        const double tc = seconds_since(t0);
-        t0 = clock::now();
-        dt.set_rest(R);
-        const double tr = seconds_since(t0);
+        for (int r = 0; r < 5; ++r) {
+            t0 = clock::now();
+            dt.set_rest(R);
+            tr = std::min(tr, seconds_since(t0));
+        }
         Positions X;
-        const int reps = 20;
-        t0 = clock::now();
-        for (int r = 0; r < reps; ++r) X = dt.apply(G);
-        const double tf = seconds_since(t0) / reps;
+        for (int r = 0; r < 20; ++r) {
+            t0 = clock::now();
+            X = dt.apply(G);
+            tf = std::min(tf, seconds_since(t0));
+        }
         const double err = rel_error(X, want, diagonal(K));
         std::printf("[ samba, ghost of %zu ] detail: factor %.1f ms, set_rest %.1f ms, frame "
                     "%.2f ms; max |C++ - Python| = %.3g of the diagonal\n", kept.size(), 1e3 * tc,
