@@ -86,7 +86,9 @@ struct ClusterState {
     std::vector<uint32_t> frames;  // the cluster's frames, time order
     std::vector<uint32_t> coded;   // those with coefficient rows
     Positions K;
-    MatrixXd U;
+    // row-major: a frame's products stream U once each (a column-major U is read
+    // three times by each product, or packed whole)
+    Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> U;
     VectorXd m;
     ClusterCoefficients coef;
     std::unique_ptr<DeformationTransfer> dt;
@@ -94,6 +96,21 @@ struct ClusterState {
     const std::vector<uint8_t> *mask = nullptr;
     uint64_t offset = 0;
     std::string where;
+
+    // X = U C (V x 3), one pass over U.
+    template <class Coef>
+    void reconstruct(const Coef &C, Positions &X) const {
+        X.resize(U.rows(), 3);
+        for (Eigen::Index v = 0; v < U.rows(); ++v) X.row(v).noalias() = U.row(v) * C;
+    }
+    // U^T M X (k x 3), one pass over U.
+    Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> project(const Positions &X) const {
+        Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> G =
+            Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>::Zero(U.cols(), 3);
+        for (Eigen::Index v = 0; v < U.rows(); ++v)
+            G.noalias() += U.row(v).transpose() * (m[v] * X.row(v));
+        return G;
+    }
 
     // Aligned positions of frame f (one of the cluster's frames) into X.
     void frame(uint32_t f, Positions &X) const {
@@ -111,13 +128,16 @@ struct ClusterState {
             X = Eigen::Map<const Positions>(row, Eigen::Index(V), 3);
         } else {
             Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>> C(row, Eigen::Index(coef.cols), 3);
-            X.noalias() = U * C;
+            reconstruct(C, X);
             const bool use = dt && X.allFinite() && (!mask || mask->empty() || (*mask)[t]);
             if (use) {
                 X = dt->apply(X);
                 if (reimpose) {
-                    MatrixXd D = C - U.transpose() * (m.asDiagonal() * X);
-                    X.noalias() += U * D;
+                    Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> D = C;
+                    D.noalias() -= project(X);
+                    Positions Y;
+                    reconstruct(D, Y);
+                    X += Y;
                 }
             }
         }
@@ -232,8 +252,9 @@ struct SingleDecoder {
                      "cluster " + std::to_string(j) + ": the key-frame's basis has " + std::to_string(b.U.cols()) +
                          " vectors, the stream " + std::to_string(c.k) + " (a key-frame that does not match its coefficients)",
                      "CLUSTERS");
-            st->U = std::move(b.U);
-            Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> C_key = st->U.transpose() * (st->m.asDiagonal() * K);
+            Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> C_key = b.U.transpose() * (st->m.asDiagonal() * K);
+            st->U = b.U;
+            b.U.resize(0, 0);
             st->coef = decode_cluster_coefficients(c, j, cs.payload, cs.offset, C_key.data(), nullptr);
             if (!st->coded.empty() && (s.params.decoder & 1)) {
 #ifdef SMSH_PROFILE
@@ -241,7 +262,8 @@ struct SingleDecoder {
 #endif
                 try {
                     st->dt = std::make_unique<DeformationTransfer>(K, faces);
-                    Positions S0 = st->U * C_key;
+                    Positions S0;
+                    st->reconstruct(C_key, S0);
                     st->dt->set_source(S0);
 #ifdef SMSH_PROFILE
                     std::fprintf(stderr, "cluster %lu + coef + dt %.3f s\n", (unsigned long)j, TSPAN(t0));
