@@ -14,7 +14,6 @@
 #include "basis.hpp"
 
 #include <algorithm>
-#include <cstdlib>
 #include <cmath>
 #include <numeric>
 #include <string>
@@ -25,15 +24,6 @@
 
 #include "internal.hpp"
 
-#ifdef SMSH_PROFILE
-#include <chrono>
-#include <cstdio>
-namespace { struct Prof { double t[8] = {0}; ~Prof() { std::fprintf(stderr, "factor %.3f count %.3f lanczos %.3f rr %.3f orient %.3f op %.3f\n", t[0], t[1], t[2], t[3], t[4], t[5]); } } g_prof;
-struct Tick { int i; std::chrono::steady_clock::time_point a = std::chrono::steady_clock::now(); ~Tick() { g_prof.t[i] += std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count(); } }; }
-#define PROF(i) Tick tick_##i{i}
-#else
-#define PROF(i)
-#endif
 
 namespace smsh {
 
@@ -45,13 +35,7 @@ using Eigen::VectorXd;
 
 constexpr double kClusterRtol = 1e-4;
 constexpr uint64_t kDenseMax = 600;  // active vertices solved densely
-#ifdef SMSH_PROFILE
-int64_t kSlice = std::getenv("SMSH_SLICE") ? std::atoi(std::getenv("SMSH_SLICE")) : 30;
-double kNcv = std::getenv("SMSH_NCV") ? std::atof(std::getenv("SMSH_NCV")) : 2.0;
-#else
 constexpr int64_t kSlice = 30;       // eigenpairs per slice (by Weyl's law): Lanczos cost ~ K x slice
-constexpr double kNcv = 2.0;
-#endif
 constexpr double kLanczosTol = 1e-12;
 
 [[noreturn]] void solver_failed(const std::string &what) {
@@ -116,7 +100,6 @@ void deflate(MatrixXd &Y, const MatrixXd &Z, const VectorXd &m) {
 // The spec's Rayleigh-Ritz step: pairs of the pencil on span(Y) off span(Z) (and off
 // span(prev), whose overlap with Y is at the level of the residuals: one pass).
 void rayleigh_ritz(const Problem &p, MatrixXd &Y, const MatrixXd *prev, VectorXd &lam) {
-    PROF(3);
     deflate(Y, p.Z, p.m);
     deflate(Y, p.Z, p.m);
     if (prev && prev->cols()) deflate(Y, *prev, p.m);
@@ -177,6 +160,8 @@ class Pencil {
         A_.resize(p.n(), p.n());
         A_.setFromTriplets(t.begin(), t.end());
         A_.makeCompressed();
+        count_.analyzePattern(A_);  // one fill-reducing ordering for every shift
+        solve_.analyzePattern(A_);
         diag_pos_.resize(size_t(p.n()));
         diag_.resize(p.n());
         for (Eigen::Index c = 0; c < A_.outerSize(); ++c)
@@ -198,7 +183,6 @@ class Pencil {
     int64_t factor(double &y, Factor &f) {
         for (int attempt = 0; attempt < 6; ++attempt) {
             for (Eigen::Index i = 0; i < p_.n(); ++i) A_.valuePtr()[diag_pos_[size_t(i)]] = diag_[i] - y * p_.m[i];
-            if (!analyzed(f)) f.analyzePattern(A_);
             f.factorize(A_);
             if (f.info() == Eigen::Success && stable(f, y)) {
                 int64_t neg = 0;
@@ -211,20 +195,12 @@ class Pencil {
         solver_failed("could not factor S - y M near y = " + std::to_string(y));
     }
 
-    int64_t count(double &y) {
-        PROF(1);
-        return factor(y, count_);
-    }
+    int64_t count(double &y) { return factor(y, count_); }
+    // The factor of a slice's shift (its pattern analysed once, as the count's).
+    int64_t solve_factor(double &y) { return factor(y, solve_); }
+    const Factor &solver() const { return solve_; }
 
   private:
-    bool analyzed(const Factor &f) {
-        if (&f == &count_) {
-            bool a = count_analyzed_;
-            count_analyzed_ = true;
-            return a;
-        }
-        return false;
-    }
     bool stable(const Factor &f, double y) const {
         const Eigen::Index n = p_.n();
         VectorXd b(n);
@@ -241,8 +217,7 @@ class Pencil {
     std::vector<Eigen::Index> diag_pos_;
     VectorXd diag_;
     double norm_ = 0;
-    Factor count_;
-    bool count_analyzed_ = false;
+    Factor count_, solve_;
 };
 
 // y -> M^1/2 (S - sigma M)^-1 M^1/2 y, restricted to the complement of span(Q)
@@ -256,7 +231,6 @@ struct SliceOp {
     Eigen::Index rows() const { return n; }
     Eigen::Index cols() const { return n; }
     void perform_op(const double *x, double *y) const {
-        PROF(5);
         Eigen::Map<const VectorXd> in(x, n);
         VectorXd t = in;
         if (Q->cols()) t.noalias() -= *Q * (Q->transpose() * t);
@@ -303,11 +277,8 @@ class Slicer {
         if (Nb == Na_) solver_failed("no eigenvalue above " + std::to_string(a_));
         const bool first = found == 0;
         double sigma = 0.5 * (a_ + b);
-        Factor f;
-        {
-            PROF(0);
-            pencil_.factor(sigma, f);
-        }
+        pencil_.solve_factor(sigma);
+        const Factor &f = pencil_.solver();
         // the pairs in [a, b): Nb - Na of them (the first slice: above the null space)
         int64_t cnt = Nb - (first ? nc : Na_);
         VectorXd lam;
@@ -325,7 +296,7 @@ class Slicer {
             // keep those in [a, b)
             select(first, b, got_lam, got_vec);
             // an eigenvalue at the cut (to rounding): move the cut inside, recount
-            for (int i = 0; i < 20 && near_cut(b, got_lam); ++i) {
+            for (int i = 0; i < 20 && near_cut(b); ++i) {
                 b -= 0.03 * (b - a_);
                 Nb = pencil_.count(b);
                 cnt = Nb - (first ? nc : Na_);
@@ -355,7 +326,7 @@ class Slicer {
         Na_ = Nb;
     }
 
-    bool near_cut(double b, const std::vector<double> &) const {
+    bool near_cut(double b) const {
         for (double l : all_lam_)
             if (std::abs(l - b) <= 1e-8 * std::abs(b)) return true;
         return false;
@@ -403,7 +374,6 @@ class Slicer {
         const Eigen::Index n = p_.n(), room = n - Q.cols();
         const Eigen::Index maxdim = std::min<Eigen::Index>(room - 1, 5 * Eigen::Index(want) + 40);
         if (maxdim < Eigen::Index(want) + 2) return false;
-        PROF(2);
         SliceOp op{&f, &p_.sm, &Q, n};
         MatrixXd B(n, maxdim + 1);
         VectorXd alpha(maxdim), beta(maxdim), w(n), c(maxdim + 1);
@@ -468,9 +438,6 @@ class Slicer {
                     lam.push_back(l);
                     vec.push_back(X.col(Eigen::Index(q)).cwiseQuotient(p_.sm));
                 }
-#ifdef SMSH_PROFILE
-                std::fprintf(stderr, "lanczos sigma %g want %ld ops %ld\n", sigma, long(want), long(m));
-#endif
                 return true;
             }
             next = m + std::max<Eigen::Index>(4, Eigen::Index(want) / 8);
@@ -489,8 +456,7 @@ class Slicer {
         Eigen::Index nev = Eigen::Index(want + std::max<int64_t>(8, want / 4));
         nev = std::min(nev, room - 2);
         if (nev < want) solver_failed("the problem is too small for a Lanczos run");
-        Eigen::Index ncv = std::min<Eigen::Index>(room, std::max<Eigen::Index>(Eigen::Index(kNcv * double(nev)) + 1, nev + 20));
-        PROF(2);
+        Eigen::Index ncv = std::min<Eigen::Index>(room, std::max<Eigen::Index>(2 * nev + 1, nev + 20));
         SliceOp op{&f, &p_.sm, &Q, n};
         VectorXd v0(n);
         for (Eigen::Index i = 0; i < n; ++i) v0[i] = probe(p_.ids[size_t(i)], 0) + 0.5 * probe(p_.ids[size_t(i)], 1 + seed_);
@@ -499,9 +465,6 @@ class Slicer {
         Spectra::SymEigsSolver<SliceOp> eigs(op, nev, ncv);
         eigs.init(v0.data());
         eigs.compute(Spectra::SortRule::LargestMagn, 1000, kLanczosTol, Spectra::SortRule::LargestAlge);
-#ifdef SMSH_PROFILE
-        std::fprintf(stderr, "slice sigma %g want %ld nev %ld ncv %ld ops %ld iters %ld\n", sigma, long(want), long(nev), long(ncv), long(eigs.num_operations()), long(eigs.num_iterations()));
-#endif
         VectorXd theta = eigs.eigenvalues();
         MatrixXd Yv = eigs.eigenvectors();
         all_lam_.clear();
@@ -657,7 +620,6 @@ Basis canonical_basis(const SpMat &S_all, const VectorXd &m_all, uint64_t k_requ
     out.U = MatrixXd::Zero(V, k);
     out.evals = VectorXd::Zero(k);
     if (e > 0) {
-        PROF(4);
         Eigen::Index dmax = 1;
         for (size_t i = 0; i + 1 < bounds.size() && bounds[i] < e; ++i) dmax = std::max(dmax, bounds[i + 1] - bounds[i]);
         MatrixXd MP(n, dmax);

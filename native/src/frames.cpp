@@ -10,12 +10,6 @@
 
 #include <Eigen/Dense>
 
-#ifdef SMSH_PROFILE
-#include <chrono>
-#include <cstdio>
-#define TNOW() std::chrono::steady_clock::now()
-#define TSPAN(a) std::chrono::duration<double>(TNOW() - (a)).count()
-#endif
 
 #include "basis.hpp"
 #include "coefficients.hpp"
@@ -78,6 +72,18 @@ void read_isolated_positions(const Section &sec, uint64_t F, std::vector<uint64_
         }
 }
 
+
+// Runs a numerical step; its stream defect (CorruptStreamError) is located in `section`
+// at `offset`, as the Python decoder's guard locates the errors of a step.
+template <class F>
+void relocated(const std::string &section, int64_t offset, F &&step) {
+    try {
+        step();
+    } catch (const Error &e) {
+        if (e.status != SMSH_ERR_CORRUPT) throw;
+        fail(SMSH_ERR_CORRUPT, e.message, section, offset);
+    }
+}
 
 // One cluster's decoding state: basis, coefficients, factored transfer.
 struct ClusterState {
@@ -233,20 +239,11 @@ struct SingleDecoder {
             st->K = K;
             Basis b;
             Eigen::SparseMatrix<double> S;
-            try {
+            relocated(where, int64_t(cs.offset), [&] {
                 S = stiffness(K, faces);
                 st->m = lumped_mass(K, faces, s.params.mass);
-#ifdef SMSH_PROFILE
-                auto t0 = TNOW();
-#endif
                 b = canonical_basis(S, st->m, c.k_requested);
-#ifdef SMSH_PROFILE
-                std::fprintf(stderr, "cluster %lu basis %.3f s\n", (unsigned long)j, TSPAN(t0));
-#endif
-            } catch (const Error &e) {
-                if (e.status != SMSH_ERR_CORRUPT) throw;
-                fail(SMSH_ERR_CORRUPT, e.message, where, int64_t(cs.offset));
-            }
+            });
             if (uint64_t(b.U.cols()) != c.k)
                 fail(SMSH_ERR_CORRUPT,
                      "cluster " + std::to_string(j) + ": the key-frame's basis has " + std::to_string(b.U.cols()) +
@@ -257,21 +254,12 @@ struct SingleDecoder {
             b.U.resize(0, 0);
             st->coef = decode_cluster_coefficients(c, j, cs.payload, cs.offset, C_key.data(), nullptr);
             if (!st->coded.empty() && (s.params.decoder & 1)) {
-#ifdef SMSH_PROFILE
-                auto t0 = TNOW();
-#endif
-                try {
+                relocated(where, int64_t(cs.offset), [&] {
                     st->dt = std::make_unique<DeformationTransfer>(K, faces);
                     Positions S0;
                     st->reconstruct(C_key, S0);
                     st->dt->set_source(S0);
-#ifdef SMSH_PROFILE
-                    std::fprintf(stderr, "cluster %lu + coef + dt %.3f s\n", (unsigned long)j, TSPAN(t0));
-#endif
-                } catch (const Error &e) {
-                    if (e.status != SMSH_ERR_CORRUPT) throw;
-                    fail(SMSH_ERR_CORRUPT, e.message, where, int64_t(cs.offset));
-                }
+                });
                 st->reimpose = (s.params.decoder & 2) != 0;
             }
         }
@@ -333,14 +321,11 @@ struct GhostDecoder {
             state.reset();
             Positions R;
             inner.world(uint32_t(g.details[d]), R);
-            try {
+            relocated("GHOST", -1, [&] {
                 GhostMap map = ghost_correspondence(keys[d], faces, g.kept, ghost_faces);
                 state = std::make_unique<DetailTransfer>(keys[d], faces, g.kept, ghost_faces, map, (g.flags & 1) != 0);
                 state->set_rest(R);
-            } catch (const Error &e) {
-                if (e.status != SMSH_ERR_CORRUPT) throw;
-                fail(SMSH_ERR_CORRUPT, e.message, "GHOST");
-            }
+            });
             cur = d;
         }
         X = state->apply(G);
