@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint bench fuzz native native-asan native-fuzz clean
+.PHONY: install demo test lint bench fuzz native native-asan native-fuzz web clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -71,5 +71,14 @@ native-fuzz:
 	  -print_final_stats=1 -artifact_prefix=native/build-fuzz/ $(FUZZ_FLAGS) \
 	  native/build-fuzz/corpus native/fuzz/seeds tests/fuzz/corpus native/build-fuzz/seeds
 
+# The web (issue 22): libsmsh compiled to WebAssembly with Debian's emscripten (apt-get
+# install emscripten node-acorn; its optimiser needs NODE_PATH to find acorn), into
+# native/build-wasm, then copied to web/dist/ (smsh.mjs, an ES module, + smsh.wasm).
+web:
+	NODE_PATH=/usr/share/nodejs emcmake cmake -S native -B native/build-wasm -DCMAKE_BUILD_TYPE=Release
+	NODE_PATH=/usr/share/nodejs cmake --build native/build-wasm -j $(NATIVE_JOBS)
+	mkdir -p web/dist
+	cp native/build-wasm/smsh.mjs native/build-wasm/smsh.wasm web/dist/
+
 clean:
-	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache native/build native/build-asan native/build-fuzz
+	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache native/build native/build-asan native/build-fuzz native/build-wasm web/dist

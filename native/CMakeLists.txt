@@ -29,9 +29,26 @@ add_library(smsh_objects OBJECT
   src/motion.cpp src/keyframes.cpp)  # n-keys: MOTION, KEYFRAMES
 target_include_directories(smsh_objects PUBLIC include PRIVATE src)
 # The numerics (docs/format.md "Decoding procedure"): Eigen 3.4, header-only (Debian libeigen3-dev)
-find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(Threads REQUIRED)
-target_link_libraries(smsh_objects PUBLIC Eigen3::Eigen Threads::Threads)
+if(EMSCRIPTEN)
+  # The WASM build (make web, issue 22): Eigen and Spectra from Debian through a folder of
+  # links holding only them (the wasm sysroot's libc headers must not be shadowed by
+  # /usr/include's), no threads (a Web Worker decodes), no tests, no shared library.
+  set(SMSH_EIGEN_DIR /usr/include/eigen3/Eigen CACHE PATH "Eigen's header folder")
+  set(SMSH_SPECTRA_DIR /usr/include/Spectra CACHE PATH "Spectra's header folder")
+  set(smsh_wasm_include ${CMAKE_CURRENT_BINARY_DIR}/wasm-include)
+  file(MAKE_DIRECTORY ${smsh_wasm_include})
+  file(CREATE_LINK ${SMSH_EIGEN_DIR} ${smsh_wasm_include}/Eigen SYMBOLIC)
+  file(CREATE_LINK ${SMSH_SPECTRA_DIR} ${smsh_wasm_include}/Spectra SYMBOLIC)
+  add_library(smsh_eigen INTERFACE)
+  target_include_directories(smsh_eigen SYSTEM INTERFACE ${smsh_wasm_include})
+  add_library(Eigen3::Eigen ALIAS smsh_eigen)
+  target_link_libraries(smsh_objects PUBLIC Eigen3::Eigen)
+  set(SMSH_TESTS OFF)
+else()
+  find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+  find_package(Threads REQUIRED)
+  target_link_libraries(smsh_objects PUBLIC Eigen3::Eigen Threads::Threads)
+endif()
 # n-keys: one IEEE operation at a time (no fused multiply-add): bit-exact with the Python
 set_source_files_properties(src/motion.cpp src/keyframes.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 set_target_properties(smsh_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
@@ -41,6 +58,28 @@ target_sources(smsh_objects PRIVATE src/basis.cpp src/frames.cpp)  # the canonic
 target_sources(smsh_objects PRIVATE src/transfer.cpp)  # stiffness, mass, transfers (n-dt)
 target_sources(smsh_objects PRIVATE src/correspondence.cpp)  # ghost correspondence (n-ghost)
 set_source_files_properties(src/correspondence.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)  # n-ghost
+
+if(EMSCRIPTEN)
+  # smsh.mjs (an ES module: `createSmsh(options)` -> the module) + smsh.wasm, exporting
+  # every function of the C API (read from smsh.h) and malloc/free.
+  file(STRINGS include/smsh.h smsh_decls REGEX "^[a-z_0-9 ]+[ *]smsh_[a-z0-9_]+\\(")
+  set(smsh_exports _malloc _free)
+  foreach(decl IN LISTS smsh_decls)
+    string(REGEX MATCH "smsh_[a-z0-9_]+\\(" fn "${decl}")
+    string(REPLACE "(" "" fn "${fn}")
+    list(APPEND smsh_exports _${fn})
+  endforeach()
+  list(REMOVE_DUPLICATES smsh_exports)
+  list(JOIN smsh_exports "," smsh_exports_csv)
+  add_executable(smsh_wasm $<TARGET_OBJECTS:smsh_objects>)
+  set_target_properties(smsh_wasm PROPERTIES OUTPUT_NAME smsh SUFFIX .mjs)
+  target_link_options(smsh_wasm PRIVATE -fexceptions -sALLOW_MEMORY_GROWTH=1
+    -sMAXIMUM_MEMORY=4GB -sMODULARIZE=1 -sEXPORT_ES6=1 -sEXPORT_NAME=createSmsh
+    -sENVIRONMENT=web,worker -sEXPORTED_FUNCTIONS=${smsh_exports_csv}
+    -sEXPORTED_RUNTIME_METHODS=UTF8ToString)
+  target_compile_options(smsh_objects PRIVATE -fexceptions)
+  return()
+endif()
 
 add_library(smsh SHARED $<TARGET_OBJECTS:smsh_objects>)
 target_include_directories(smsh PUBLIC include)

@@ -4,8 +4,6 @@
 #include "connectivity.hpp"
 
 #include <algorithm>
-#include <ext/pb_ds/assoc_container.hpp>
-#include <ext/pb_ds/tree_policy.hpp>
 #include <queue>
 #include <string>
 #include <unordered_map>
@@ -17,19 +15,67 @@ namespace {
 constexpr uint64_t CONN_MAX_VERTICES = uint64_t(1) << 28;  // stored n < 2^28
 constexpr uint64_t CONN_MAX_FACES = uint64_t(1) << 23;
 
-// An ordered set with ranks: rank(x) = elements below x; at(i) = i-th smallest.
+// An ordered set of non-negative integers with ranks: rank(x) = elements below x; at(i) =
+// i-th smallest. A Fenwick tree over a domain that doubles as larger values arrive (labels
+// are < n, clocks count events): O(log N) per operation, portable C++ (the WASM build has
+// no GNU policy-based containers).
 class RankSet {
   public:
-    void insert(int64_t x) { t_.insert(x); }
-    void erase(int64_t x) { t_.erase(x); }
-    int64_t rank(int64_t x) const { return int64_t(t_.order_of_key(x)); }
-    int64_t at(int64_t i) const { return *t_.find_by_order(size_t(i)); }
-    int64_t size() const { return int64_t(t_.size()); }
+    void insert(int64_t x) {
+        if (x < 0) return;  // never asked of it: labels and clocks are >= 0
+        grow(x);
+        if (present_[size_t(x)]) return;
+        present_[size_t(x)] = 1;
+        add(x, 1);
+        ++size_;
+    }
+    void erase(int64_t x) {
+        if (x < 0 || x >= int64_t(present_.size()) || !present_[size_t(x)]) return;
+        present_[size_t(x)] = 0;
+        add(x, -1);
+        --size_;
+    }
+    int64_t rank(int64_t x) const {  // elements < x
+        if (x <= 0) return 0;
+        size_t i = std::min(size_t(x), present_.size());
+        int64_t r = 0;
+        for (; i > 0; i -= i & (~i + 1)) r += tree_[i];
+        return r;
+    }
+    int64_t at(int64_t i) const {  // the (i+1)-th smallest; 0 <= i < size()
+        size_t pos = 0;
+        int64_t rest = i + 1;
+        for (size_t step = top_; step > 0; step >>= 1)
+            if (pos + step <= present_.size() && tree_[pos + step] < rest) {
+                pos += step;
+                rest -= tree_[pos];
+            }
+        return int64_t(pos);
+    }
+    int64_t size() const { return size_; }
 
   private:
-    __gnu_pbds::tree<int64_t, __gnu_pbds::null_type, std::less<int64_t>,
-                     __gnu_pbds::rb_tree_tag, __gnu_pbds::tree_order_statistics_node_update>
-        t_;
+    void add(int64_t x, int64_t d) {
+        for (size_t i = size_t(x) + 1; i <= present_.size(); i += i & (~i + 1)) tree_[i] += d;
+    }
+    void grow(int64_t x) {
+        if (x < int64_t(present_.size())) return;
+        size_t cap = std::max<size_t>(64, present_.size());
+        while (cap <= size_t(x)) cap *= 2;
+        present_.resize(cap, 0);
+        tree_.assign(cap + 1, 0);  // rebuilt in O(cap): amortised O(1) per insert
+        for (size_t i = 1; i <= cap; ++i) {
+            tree_[i] += present_[i - 1];
+            size_t j = i + (i & (~i + 1));
+            if (j <= cap) tree_[j] += tree_[i];
+        }
+        top_ = 1;
+        while (top_ * 2 <= cap) top_ *= 2;
+    }
+    std::vector<char> present_;
+    std::vector<int64_t> tree_{0};
+    size_t top_ = 0;
+    int64_t size_ = 0;
 };
 
 using Lists = std::unordered_map<int64_t, std::vector<int64_t>>;
@@ -391,6 +437,8 @@ std::vector<int32_t> read_gated(Reader &r, int64_t n, int64_t m) {
 // ------------------------------------------------------------------ method 0
 
 constexpr int L_CACHE = 32, L_CACHE_SYM = 4, L_EXPL_NEW = 5, L_EXPL_SEEN = 6, L_N_SYMBOLS = 7;
+// the last symbol: the final `else` of the face loop below decodes it
+static_assert(L_EXPL_SEEN == L_N_SYMBOLS - 1, "L_EXPL_SEEN is the last symbol");
 
 std::vector<int32_t> read_in_order(Reader &r, int64_t n, int64_t m) {
     auto bad = [&](const std::string &msg) { r.corrupt("connectivity: " + msg); };

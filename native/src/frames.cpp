@@ -354,7 +354,12 @@ FrameDecoder::FrameDecoder(const Single &s, const Ghost *g) : p_(std::make_uniqu
 
 FrameDecoder::~FrameDecoder() = default;
 
-void FrameDecoder::set_threads(size_t n) { p_->threads = std::max<size_t>(1, n); }
+void FrameDecoder::set_threads(size_t n) {
+#if defined(__EMSCRIPTEN__) && !defined(__EMSCRIPTEN_PTHREADS__)
+    n = 1;  // a WASM build without pthreads cannot start a thread (a Web Worker decodes)
+#endif
+    p_->threads = std::max<size_t>(1, n);
+}
 
 namespace {
 

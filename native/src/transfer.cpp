@@ -12,6 +12,7 @@
 #include <limits>
 #include <numeric>
 #include <string>
+#include <type_traits>
 
 #include <Eigen/LU>
 #include <Eigen/SparseCholesky>
@@ -263,19 +264,21 @@ Eigen::SparseMatrix<double> lower_matrix(size_t n, std::vector<Eigen::Triplet<do
 // then the elimination tree alone; the same pattern gives the same ordering, so the
 // cache changes no result). Solved for 3 right-hand sides in one pass over the factor.
 class Factor {
-    using SpMat = Eigen::SparseMatrix<double, Eigen::ColMajor, int64_t>;
-    using Perm = Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int64_t>;
+    // 64-bit indices where Eigen::Index is 64-bit: the factor's fill may pass 2^31 on the
+    // largest meshes; 32-bit on wasm32 (Eigen's storage cannot be wider than its Index)
+    using FIdx = std::conditional_t<(sizeof(Eigen::Index) >= 8), int64_t, int32_t>;
+    using SpMat = Eigen::SparseMatrix<double, Eigen::ColMajor, FIdx>;
+    using Perm = Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, FIdx>;
 
   public:
     void compute(const Eigen::SparseMatrix<double> &A32) {
-        // 64-bit indices: the factor's fill may pass 2^31 on the largest meshes
         const SpMat A = A32;
         n_ = size_t(A.rows());
         if (!n_) return;
-        const int64_t *outer = A.outerIndexPtr(), *inner = A.innerIndexPtr();
+        const FIdx *outer = A.outerIndexPtr(), *inner = A.innerIndexPtr();
         const size_t nnz = size_t(A.nonZeros());
         struct Ordering {
-            std::vector<int64_t> outer, inner;
+            std::vector<FIdx> outer, inner;
             Perm P;
         };
         thread_local std::shared_ptr<const Ordering> last;
@@ -289,7 +292,7 @@ class Factor {
             SpMat C;
             C = A.selfadjointView<Eigen::Lower>();
             Perm Pinv;
-            Eigen::AMDOrdering<int64_t>()(C, Pinv);
+            Eigen::AMDOrdering<FIdx>()(C, Pinv);
             o->P = Pinv.inverse();
             ord = o;
             last = o;
@@ -297,7 +300,7 @@ class Factor {
         perm_.assign(ord->P.indices().data(), ord->P.indices().data() + n_);
         SpMat Ap(A.rows(), A.cols());
         Ap.selfadjointView<Eigen::Lower>() = A.selfadjointView<Eigen::Lower>().twistedBy(ord->P);
-        Eigen::SimplicialLDLT<SpMat, Eigen::Lower, Eigen::NaturalOrdering<int64_t>> ldlt(Ap);
+        Eigen::SimplicialLDLT<SpMat, Eigen::Lower, Eigen::NaturalOrdering<FIdx>> ldlt(Ap);
         if (ldlt.info() != Eigen::Success) {
             // An exactly zero pivot: the matrix is positive definite in exact arithmetic
             // but rounding made it singular (a part of slivers only: its minimiser is
