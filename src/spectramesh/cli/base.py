@@ -485,17 +485,18 @@ def read_animation(path: str, fmt: str | None, **options):
     return anim, input_size(path)
 
 
-def write_animation(path: str, animation, fmt: str | None, *, force: bool) -> int:
+def write_animation(path: str, animation, fmt: str | None, *, force: bool,
+                    **options) -> int:
     """Write an animation to a path, or to stdout (``-``) in format ``fmt``; return the
-    bytes written."""
+    bytes written. ``options`` go to the format's writer (``embed_stream`` of glTF)."""
     if path == STDIO:
         with tempfile.TemporaryDirectory(prefix="spectramesh-stdout-") as tmp:
             p = Path(tmp) / f"stdout.{fmt or 'npz'}"
-            io.write(p, animation)
+            io.write(p, animation, **options)
             data = p.read_bytes()
         write_output_bytes(data)
         return len(data)
-    io.write(path, animation, force=force)
+    io.write(path, animation, force=force, **options)
     return input_size(path)
 
 

@@ -27,6 +27,7 @@ from .base import (
     add_read_options,
     check_pipe_format,
     check_stdout,
+    display_name,
     output_plan,
     read_animation,
     read_input_bytes,
@@ -153,6 +154,11 @@ def register(sub) -> None:
                    "libsmsh is found (SPECTRAMESH_LIBSMSH, native/build), else python")
     s.add_argument("--original", metavar="FILE",
                    help="the animation that was encoded: report KG, LR, STED against it")
+    s.add_argument("--embed-stream", action="store_true",
+                   help="with a .glb/.gltf output: write the decoded first frame as a plain "
+                   "mesh and the stream itself in a buffer view (the SMSH_vertex_animation "
+                   "extension, docs/gltf-extension.md), which the three.js plugin plays "
+                   "(docs/web.md); viewers without it show that rest pose")
     add_read_options(s, "reading --original")
     s.set_defaults(func=_cmd_decode)
 
@@ -338,6 +344,8 @@ def _cmd_decode(args) -> int:
                                   != io.format_of(f"x.{fmt}", for_writing=True)):
         raise UsageError(f"--format {fmt} contradicts the output name {named[0]}")
     frames = _parse_frames(args.frames) if args.frames else None
+    if args.embed_stream:
+        _check_embed_stream(args, jobs, fmt)
     if args.scheduler:
         if args.original:
             raise UsageError("--original with --scheduler: measure the quality with a local "
@@ -358,6 +366,20 @@ def _cmd_decode(args) -> int:
         return _decode_one(args, job, progress, fmt, frames, originals.get("anim"), engine)
 
     return run_each(args, "decode", jobs, decode_one)
+
+
+def _check_embed_stream(args, jobs: list[Job], fmt: str) -> None:
+    """``--embed-stream``: glTF outputs only, the whole stream (no --frames), here."""
+    for j in jobs:
+        out_fmt = fmt if j.output == STDIO else io.format_of(j.output, for_writing=True)
+        if out_fmt not in ("glb", "gltf"):
+            raise UsageError(f"--embed-stream writes glTF (.glb, .gltf), not {out_fmt}: "
+                             f"{display_name(j.output, output=True)}")
+    for flag, given in (("--frames", args.frames), ("--original", args.original),
+                        ("--scheduler", args.scheduler)):
+        if given:
+            raise UsageError(f"--embed-stream with {flag}: the glb carries the whole stream "
+                             "and its first frame")
 
 
 def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | None,
@@ -385,7 +407,13 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
               "max_memory": args.max_memory}
     info = codec.stream_info(data)
     q = None
-    if original is None and out != STDIO and _cache_format(out) is not None:
+    if args.embed_stream:
+        # the rest pose (frame 0) as the plain mesh, the stream beside it
+        with progress.step("decode"), timed(times, "decode_s"):
+            anim = codec.decode(data, frames=slice(0, 1), engine=engine, **lim_kw)
+        with progress.step("write"), timed(times, "write_s"):
+            out_bytes = write_animation(out, anim, fmt, force=force, embed_stream=data)
+    elif original is None and out != STDIO and _cache_format(out) is not None:
         # a point cache is written frame by frame as the frames are decoded
         with progress.step("decode"), timed(times, "decode_s"):
             anim, out_bytes = _decode_to_cache(data, out, _cache_format(out), frames,

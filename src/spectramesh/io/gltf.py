@@ -73,6 +73,10 @@ _MODE_TRIANGLES, _MODE_STRIP, _MODE_FAN = 4, 5, 6
 _MAX_FRAMES = 1_000_000
 _MAX_ZERO_ACCESSOR = 1 << 28  # elements of an accessor without a bufferView
 
+#: The vendor extension that carries a ``.smsh`` stream beside a plain mesh
+#: (docs/gltf-extension.md).
+SMSH_EXTENSION = "SMSH_vertex_animation"
+
 # The writer stores morph weights densely up to this many values, sparse above.
 _DENSE_WEIGHTS_MAX = 1 << 20
 _MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP"}
@@ -952,7 +956,7 @@ def _first_occurrence_groups(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def write_gltf(path, animation: Animation, *, file_name: str | None = None,
-               **_ignored) -> None:
+               embed_stream: bytes | None = None, **_ignored) -> None:
     """Write ``animation`` as glTF 2.0: binary (``.glb``) or JSON with an embedded buffer
     (``.gltf``), chosen by how ``file_name`` (default: ``path``) ends.
 
@@ -970,12 +974,22 @@ def write_gltf(path, animation: Animation, *, file_name: str | None = None,
     file_name : str, optional
         The file name that chooses the encoding, when ``path`` is a temporary one
         (:func:`spectramesh.io.write` writes to an unnamed file).
+    embed_stream : bytes, optional
+        A ``.smsh`` stream of the same mesh (same vertex order) to carry in a buffer view
+        through the ``SMSH_vertex_animation`` extension (docs/gltf-extension.md): the mesh
+        is then ``animation``'s one frame, the rest pose (the stream's decoded first
+        frame), with no morph targets and no glTF animation; a viewer without the
+        extension shows that pose.
 
     Raises
     ------
     InputError
-        The frame times do not increase, or a coordinate does not fit float32.
+        The frame times do not increase, or a coordinate does not fit float32;
+        ``embed_stream`` with an animation of more than one frame.
     """
+    if embed_stream is not None and animation.n_frames != 1:
+        raise InputError(f"an embedded stream goes with the rest pose alone (one frame), "
+                         f"not {animation.n_frames} frames")
     X = animation.vertices
     F, V = X.shape[0], X.shape[1]
     times = np.asarray(animation.frame_times(), dtype=np.float64).astype(np.float32)
@@ -1047,6 +1061,12 @@ def write_gltf(path, animation: Animation, *, file_name: str | None = None,
         channels.append(pygltflib.AnimationChannel(
             sampler=0, target=pygltflib.AnimationChannelTarget(node=0, path="weights")))
 
+    prim_ext = None
+    if embed_stream is not None:
+        # the stream's own view: no target (not vertex data), 4-byte aligned like the rest
+        stream_view = add_view(np.frombuffer(bytes(embed_stream), dtype=np.uint8), None)
+        prim_ext = {SMSH_EXTENSION: {"bufferView": stream_view, "restFrame": 0}}
+
     name = animation.name or "animation"
     g = pygltflib.GLTF2(
         asset=pygltflib.Asset(version="2.0", generator=f"spectramesh {__version__}"),
@@ -1057,7 +1077,8 @@ def write_gltf(path, animation: Animation, *, file_name: str | None = None,
             name=name,
             primitives=[pygltflib.Primitive(
                 attributes=pygltflib.Attributes(POSITION=pos_acc), indices=idx_acc,
-                mode=pygltflib.TRIANGLES, targets=targets)],
+                mode=pygltflib.TRIANGLES, targets=targets,
+                extensions=prim_ext or {})],
             weights=[0.0] * (F - 1) if F > 1 else None,
             # three.js and Blender name morph targets / shape keys from this.
             extras={"targetNames": [f"frame_{f:05d}" for f in range(1, F)]} if F > 1 else {},
@@ -1067,6 +1088,8 @@ def write_gltf(path, animation: Animation, *, file_name: str | None = None,
         buffers=[pygltflib.Buffer(byteLength=len(blob))],
         animations=[pygltflib.Animation(name=name, channels=channels, samplers=samplers)]
         if F > 1 else [],
+        # used, not required: a viewer without it shows the rest pose
+        extensionsUsed=[SMSH_EXTENSION] if embed_stream is not None else [],
     )
     if str(file_name if file_name is not None else path).lower().endswith(".gltf"):
         g.buffers[0].uri = "data:application/octet-stream;base64," + base64.b64encode(
@@ -1077,10 +1100,31 @@ def write_gltf(path, animation: Animation, *, file_name: str | None = None,
         Path(path).write_bytes(b"".join(g.save_to_bytes()))
 
 
-__all__ = ["read_gltf", "write_gltf"]
+__all__ = ["SMSH_EXTENSION", "embedded_stream", "read_gltf", "write_gltf"]
 
 
 def _short(uri: str) -> str:
     """A URI for a message: quoted, and cut when long (a mutated data URI can be
     megabytes)."""
     return repr(uri) if len(uri) <= 120 else repr(uri[:100]) + f"... ({len(uri)} characters)"
+
+
+def embedded_stream(path, mesh: int = 0, primitive: int = 0) -> bytes | None:
+    """The ``.smsh`` stream that primitive ``primitive`` of mesh ``mesh`` of a glTF file
+    carries through ``SMSH_vertex_animation`` (docs/gltf-extension.md), or None."""
+    doc = _Document(Path(path))
+    raw = doc.raw
+    try:
+        prim = raw["meshes"][mesh]["primitives"][primitive]
+    except (KeyError, IndexError, TypeError):
+        raise doc.fail(f"has no primitive {primitive} of mesh {mesh}") from None
+    ext = (prim.get("extensions") or {}).get(SMSH_EXTENSION)
+    if ext is None:
+        return None
+    view = doc.item(doc.gltf.bufferViews, ext.get("bufferView"), "bufferView")
+    data = doc.buffer(doc.size(view.buffer, "bufferView buffer"))
+    start = doc.size(view.byteOffset, "bufferView byteOffset")
+    length = doc.size(view.byteLength, "bufferView byteLength")
+    if start + length > len(data):
+        raise doc.fail(f"the {SMSH_EXTENSION} bufferView runs past its buffer")
+    return bytes(data[start:start + length])
