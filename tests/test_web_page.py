@@ -206,7 +206,7 @@ def test_example_plays_a_chosen_file(browser, server, clip):
     np.testing.assert_array_equal(faces, clip["faces"])
     _check_frames(b, clip)
     # the screenshot: the mesh drawn (not the background alone), with the bars
-    b.evaluate("smshExample.seek(%d)" % (FRAMES // 2))
+    b.evaluate(f"smshExample.seek({FRAMES // 2})")
     b.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
     img = b.screenshot()
     mid = img[100:-100, 200:-200].astype(np.int16)
