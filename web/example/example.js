@@ -93,6 +93,7 @@ function close() {
     });
   }
   if (state.anim) state.anim.dispose();
+  dirty = true;
   Object.assign(state, { object: null, anim: null, mixer: null, action: null, name: null,
     playing: false, error: null, firstFrameMs: NaN, decodeMs: NaN });
   $('error').textContent = '';
@@ -169,6 +170,8 @@ async function open(buffer, name, { paused = false, frame = 0 } = {}) {
     }
     if (state.name !== name || state.openedAt !== t0) return; // another file was opened since
     scene.add(object);
+    dirty = true;
+    lastShown = -1;
     state.object = object;
     state.anim = anim;
     state.mixer = new AnimationMixer(root);
@@ -227,7 +230,14 @@ window.addEventListener('drop', async (ev) => {
   if (file) await open(await file.arrayBuffer(), file.name);
 });
 
+// Draw only when something changed (a frame, the camera, the window): a page left open
+// costs nothing, and a software-rendered WebGL does not take the CPU from the decoder.
+let dirty = true;
+const redraw = () => { dirty = true; };
+controls.addEventListener('change', redraw);
+window.addEventListener('resize', redraw);
 const clock = new Clock();
+let lastShown = -1;
 function tick() {
   requestAnimationFrame(tick);
   const dt = clock.getDelta();
@@ -236,9 +246,15 @@ function tick() {
     $('drop').classList.add('hidden');
     // playback waits at a frame whose cluster is still decoding
     if (state.playing && a.available[a.frame]) state.mixer.update(dt);
+    if (a.shownFrame !== lastShown) {
+      lastShown = a.shownFrame;
+      dirty = true;
+    }
     updateFrameLabel();
   }
   controls.update();
+  if (!dirty) return;
+  dirty = false;
   renderer.render(scene, camera);
   state.draws++;
   if (state._firstPending && a && a.shownFrame >= 0) {

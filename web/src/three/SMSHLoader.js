@@ -41,6 +41,13 @@ import { decode, loadSmsh, SmshStream } from '../index.js';
 /** Frame rate assumed for the clip of a stream that gives none (its fps is 0). */
 export const DEFAULT_FPS = 30;
 
+/**
+ * Decoder options the loader and the glTF plugin use unless told otherwise: at most 8
+ * frames per decode call, so that the first frames show once the first cluster's basis
+ * is built rather than after all its frames (the total is the same).
+ */
+export const DECODER_DEFAULTS = Object.freeze({ chunkFrames: 8 });
+
 const now = () => (typeof performance !== 'undefined' ? performance.now() : Date.now());
 
 /**
@@ -328,7 +335,7 @@ export class SMSHLoader extends Loader {
   /** @param {import('three').LoadingManager} [manager] */
   constructor(manager) {
     super(manager);
-    this.decoderOptions = {};
+    this.decoderOptions = { ...DECODER_DEFAULTS };
     /** Material of the meshes made (default: a grey `MeshStandardMaterial`, both sides). */
     this.material = null;
   }
@@ -339,7 +346,7 @@ export class SMSHLoader extends Loader {
    * @param {object} options
    */
   setDecoderOptions(options) {
-    this.decoderOptions = { ...options };
+    this.decoderOptions = { ...DECODER_DEFAULTS, ...options };
     return this;
   }
 

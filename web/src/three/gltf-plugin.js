@@ -23,7 +23,7 @@
  *
  * @module spectramesh-web/three/gltf-plugin
  */
-import { readSMSHHeader, SMSHVertexAnimation } from './SMSHLoader.js';
+import { DECODER_DEFAULTS, readSMSHHeader, SMSHVertexAnimation } from './SMSHLoader.js';
 
 /** The extension's name. */
 export const SMSH_EXTENSION = 'SMSH_vertex_animation';
@@ -37,7 +37,7 @@ export class SMSHGLTFPlugin {
   constructor(parser, decoderOptions = {}) {
     this.name = SMSH_EXTENSION;
     this.parser = parser;
-    this.decoderOptions = decoderOptions;
+    this.decoderOptions = { ...DECODER_DEFAULTS, ...decoderOptions };
   }
 
   /**

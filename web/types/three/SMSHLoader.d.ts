@@ -14,6 +14,9 @@ import type { DecodeOptions } from '../index.js';
 /** Frame rate assumed for the clip of a stream that gives none (its fps is 0): 30. */
 export const DEFAULT_FPS: number;
 
+/** Decoder options used unless told otherwise: `{chunkFrames: 8}`. */
+export const DECODER_DEFAULTS: Readonly<SMSHDecoderOptions>;
+
 /** What `readSMSHHeader` reads of a stream without decoding its frames. */
 export interface SMSHHeader {
   frameCount: number;
@@ -29,7 +32,7 @@ export interface SMSHHeader {
 }
 
 /** Options of the decoder (spectramesh-web `decode` / `loadSmsh`). */
-export type SMSHDecoderOptions = Pick<DecodeOptions, 'wasmURL' | 'wasmBinary' | 'worker' | 'limits'>;
+export type SMSHDecoderOptions = Pick<DecodeOptions, 'wasmURL' | 'wasmBinary' | 'worker' | 'limits' | 'chunkFrames'>;
 
 /** Counts, fps, times, name and faces of a stream (opened on this thread). */
 export function readSMSHHeader(bytes: Uint8Array, options?: SMSHDecoderOptions): Promise<SMSHHeader>;
