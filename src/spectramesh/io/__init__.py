@@ -47,6 +47,16 @@ _FORMATS = {
     "usd": ("usd", "read_usd", "write_usd", False, False),
 }
 
+# format name -> (module, function) of the formats read range by range (open_frames);
+# the others are read whole and sliced
+_FRAME_SOURCES = {
+    "npz": ("npz", "open_npz_frames"),
+    "objseq": ("obj", "open_obj_frames"),
+    "obj": ("obj", "open_obj_frames"),
+    "pc2": ("pointcache", "open_pc2_frames"),
+    "mdd": ("pointcache", "open_mdd_frames"),
+}
+
 
 @dataclass(frozen=True)
 class FileSuffix:
@@ -224,6 +234,50 @@ def read(path: str | os.PathLike, **options) -> Animation:
         raise fault_from_oserror(getattr(exc, "filename", None) or path, exc, "read") from exc
 
 
+def open_frames(path: str | os.PathLike, **options):
+    """Open an animation for reading its frames on demand (long caches, out of core).
+
+    Parameters
+    ----------
+    path : path-like or Animation
+        As for :func:`read` (an Animation is wrapped).
+    **options
+        As for :func:`read`.
+
+    Returns
+    -------
+    spectramesh.io.sources.FrameSource
+        ``n_frames``, ``n_vertices``, ``faces``, ``times``, ``fps``, ``name`` at once;
+        ``frames(a, b, dtype=...)`` reads ``(b - a, V, 3)`` positions. Point caches,
+        ``.npz`` and OBJ folders are read range by range; other formats whole on open.
+
+    Raises
+    ------
+    InputError, EnvironmentFault
+        As for :func:`read`.
+    """
+    if not isinstance(path, (str, os.PathLike)):  # an Animation already in memory
+        from .sources import InMemoryFrames  # defers numpy (the CLI reads this package first)
+
+        return InMemoryFrames(path)
+    fmt = format_of(path)
+    if fmt not in ("objseq",) and not Path(path).exists():
+        raise UnreadableFileError(f"{path}: no such file")
+    try:
+        if fmt in _FRAME_SOURCES:
+            module, opener = _FRAME_SOURCES[fmt]
+            return getattr(importlib.import_module(f"{__name__}.{module}"), opener)(path, **options)
+        from .sources import InMemoryFrames  # defers numpy (the CLI reads this package first)
+
+        return InMemoryFrames(read(path, **options), str(path))
+    except InputError as exc:
+        if str(path) in str(exc) or type(exc).__init__ is not InputError.__init__:
+            raise
+        raise type(exc)(f"{path}: {exc}") from None
+    except OSError as exc:
+        raise fault_from_oserror(getattr(exc, "filename", None) or path, exc, "read") from exc
+
+
 def write(path: str | os.PathLike, animation: Animation, *, force: bool = False, **options) -> None:
     """Write ``animation`` to ``path``, atomically; the format is chosen by the path.
 
@@ -266,4 +320,4 @@ def __getattr__(name: str):
 
 
 __all__ = ["FILE_SUFFIXES", "Animation", "FileSuffix", "animation_stem", "format_of",
-           "input_size", "read", "read_file_bytes", "write"]
+           "input_size", "open_frames", "read", "read_file_bytes", "write"]

@@ -17,6 +17,7 @@ from numpy.lib import format as npy
 
 from ..animation import Animation
 from ..errors import ENVIRONMENT_ERRNOS, UnreadableFileError
+from .sources import FrameSource, InMemoryFrames
 
 #: What damaged archives raise in zipfile, zlib, bz2, lzma and numpy's .npy parser.
 _DAMAGE = (ValueError, zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error,
@@ -89,6 +90,30 @@ def read_npz(path: str | Path, **_options) -> Animation:
     Animation
     """
     path = Path(path)
+    arrays = _members(path)
+    V = arrays.pop("vertices")
+    return Animation(V, **_meta(arrays, path))
+
+
+def read_npz_meta(path: str | Path) -> dict:
+    """Return what :func:`read_npz` gives but the positions: ``faces``, ``times``, ``fps``,
+    ``name``, ``extras`` (keyword arguments of :class:`Animation`); the ``vertices``
+    member is checked, not read (the frame source of :mod:`.sources` reads it)."""
+    path = Path(path)
+    return _meta(_members(path, skip="vertices"), path)
+
+
+def _meta(arrays: dict, path: Path) -> dict:
+    fps = _scalar(arrays.pop("fps"), "fps", "fc", path) if "fps" in arrays else None
+    name = str(_scalar(arrays.pop("name"), "name", "US", path)) if "name" in arrays \
+        else path.stem
+    times = arrays.pop("times", None)
+    F = arrays.pop("faces")
+    return {"faces": F, "times": times, "fps": fps, "name": name, "extras": arrays}
+
+
+def _members(path: Path, skip: str | None = None) -> dict:
+    """Every array of the archive (after :func:`_check_members`), but ``skip``."""
     try:
         with open(path, "rb") as fh:
             if fh.read(4) not in _ZIP_MAGIC:
@@ -107,6 +132,8 @@ def read_npz(path: str | Path, **_options) -> Animation:
                     )
                 arrays = {}
                 for k in d.files:
+                    if k == skip:
+                        continue
                     try:
                         arrays[k] = d[k]
                     except _DAMAGE as exc:
@@ -127,13 +154,7 @@ def read_npz(path: str | Path, **_options) -> Animation:
     for k, v in arrays.items():
         if not isinstance(v, np.ndarray):  # a member that is no .npy file
             raise UnreadableFileError(f"{path}: member {k!r} is not a NumPy array")
-    fps = _scalar(arrays.pop("fps"), "fps", "fc", path) if "fps" in arrays else None
-    name = str(_scalar(arrays.pop("name"), "name", "US", path)) if "name" in arrays \
-        else path.stem
-    times = arrays.pop("times", None)
-    V = arrays.pop("vertices")
-    F = arrays.pop("faces")
-    return Animation(V, F, times=times, fps=fps, name=name, extras=arrays)
+    return arrays
 
 
 def _scalar(a: np.ndarray, key: str, kinds: str, path: Path):
@@ -161,3 +182,62 @@ def write_npz(path: str | Path, animation: Animation, **_options) -> None:
             arrays[k] = v
     with open(path, "wb") as fh:
         np.savez_compressed(fh, **arrays)
+
+
+# --------------------------------------------------------------------------- frame source
+
+
+class _NotStreamable(Exception):
+    """A ``vertices`` member the range reader does not handle (read whole instead)."""
+
+
+class NpzFrames(FrameSource):
+    """The ``vertices`` array of an ``.npz``, read from its member on demand."""
+
+    def __init__(self, path: Path, meta: dict):
+        self._path = path
+        try:
+            self._zf = zipfile.ZipFile(path)
+            self._fh = self._zf.open("vertices.npy")
+            version = npy.read_magic(self._fh)
+            read = npy.read_array_header_1_0 if version == (1, 0) else npy.read_array_header_2_0
+            shape, fortran, dtype = read(self._fh)
+            self._data = self._fh.tell()
+        except _DAMAGE as exc:
+            raise _refusal(path, exc, "vertices") from None
+        if len(shape) != 3 or shape[2] != 3 or dtype.kind not in "fiu" or fortran:
+            self.close()
+            raise _NotStreamable
+        self._shape, self._dt = tuple(int(s) for s in shape), dtype
+        self.stored_dtype = np.dtype(dtype.newbyteorder("="))
+        self._frame_bytes = 3 * self._shape[1] * dtype.itemsize
+        super().__init__(n_frames=self._shape[0], label=str(path), **meta)
+
+    def _read(self, start, stop):
+        want = (stop - start) * self._frame_bytes
+        try:
+            self._fh.seek(self._data + start * self._frame_bytes)
+            data = self._fh.read(want)
+        except _DAMAGE as exc:
+            raise _refusal(self._path, exc, "vertices") from None
+        if len(data) < want:
+            raise UnreadableFileError(f"{self._path}: array 'vertices' is truncated (frames "
+                                      f"{start} to {stop - 1})")
+        return np.frombuffer(data, dtype=self._dt).reshape(stop - start, self._shape[1], 3)
+
+    def close(self):
+        self._fh.close()
+        self._zf.close()
+
+
+def open_npz_frames(path: str | Path, **_options) -> FrameSource:
+    """Return a frame source over an ``.npz``: the ``vertices`` member read range by range
+    (seeked in a stored member, streamed through the decompressor of a deflated one);
+    other arrays read at once. A member in another layout (Fortran order, not
+    ``(F, V, 3)``) is read whole."""
+    path = Path(path)
+    meta = read_npz_meta(path)  # every check of read_npz, on every member
+    try:
+        return NpzFrames(path, meta)
+    except _NotStreamable:
+        return InMemoryFrames(read_npz(path), str(path))

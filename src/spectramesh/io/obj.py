@@ -35,6 +35,7 @@ from ..errors import (
     UnreadableFileError,
     UsageError,
 )
+from .sources import FrameSource, InMemoryFrames
 
 _ARCHIVE_SUFFIXES = (".tar", ".tar.gz", ".tgz", ".tar.xz", ".txz", ".tar.bz2", ".tbz2")
 
@@ -516,3 +517,42 @@ def _safe_name(name: str) -> str:
 
 __all__ = ["read_obj_sequence", "write_obj_sequence", "write_obj_archive", "fan_triangles",
            "natural_key"]
+
+
+# --------------------------------------------------------------------------- frame source
+
+
+class ObjFrames(FrameSource):
+    """One ``.obj`` file per frame, parsed when its frame is asked for."""
+
+    def __init__(self, path: str, fps=None):
+        files = _listed_files(path)
+        if not files:
+            raise UnreadableFileError(f"{path}: no .obj files found")
+        files.sort(key=lambda f: natural_key(str(f)))
+        self._files, self._cache = files, {}
+        first = _parse_obj(_read_bytes(files[0]), str(files[0]), self._cache)
+        self._first = first
+        p = Path(path)
+        name = p.name if p.is_dir() else (p.stem if len(files) == 1 else p.parent.name)
+        super().__init__(n_frames=len(files), faces=first.faces, fps=fps, name=name or None,
+                         first=first.vertices[None], label=str(path))
+
+    def _read(self, start, stop):
+        out = np.empty((stop - start, self.n_vertices, 3))
+        for i in range(start, stop):
+            f = self._files[i]
+            frame = self._first if i == 0 else _parse_obj(_read_bytes(f), str(f), self._cache)
+            _check_same(self._first, frame, str(self._files[0]), str(f))
+            out[i - start] = frame.vertices
+        return out
+
+
+def open_obj_frames(path: str | os.PathLike, *, fps: float | None = None,
+                    **_ignored) -> FrameSource:
+    """Return a frame source over per-frame OBJ files: each file parsed when its frame is
+    read (an archive is read whole: a compressed tar has no random access)."""
+    s = str(path)
+    if s.lower().endswith(_ARCHIVE_SUFFIXES):
+        return InMemoryFrames(read_obj_sequence(path, fps=fps), s)
+    return ObjFrames(s, fps=fps)

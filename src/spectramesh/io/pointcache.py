@@ -29,6 +29,7 @@ from ..animation import Animation
 from ..errors import InconsistentFramesError, InputError, UnreadableFileError, UsageError
 from . import read as read_animation
 from . import write as write_animation
+from .sources import FrameSource, PositionalFrames
 
 PC2_MAGIC = b"POINTCACHE2\0"
 _PC2_HEADER = np.dtype([("magic", "S12"), ("version", "<i4"), ("points", "<i4"),
@@ -72,22 +73,43 @@ def read_pc2(path: str | os.PathLike, *, mesh=None, faces=None, fps: float | Non
         No faces: pass ``mesh=`` or ``faces=``; or the mesh has another vertex count.
     """
     path = Path(path)
+    lay = cache_layout(path, "pc2", mesh=mesh, faces=faces, fps=fps)
+    X = _positions(path, lay["offset"], lay["n_frames"], lay["n_points"], lay["dtype"], "PC2")
+    return Animation(X, lay["faces"], times=lay["times"], fps=lay["fps"], name=lay["name"],
+                     extras=lay["extras"])
+
+
+def cache_layout(path: Path, fmt: str, *, mesh=None, faces=None, fps: float | None = None,
+                 **_ignored) -> dict:
+    """Return where a point cache's positions are and what else it says, without reading
+    the positions (the frame source of :mod:`.sources` reads them in ranges).
+
+    Returns
+    -------
+    dict
+        ``offset`` (bytes), ``n_frames``, ``n_points``, ``dtype`` (``"<f4"`` / ``">f4"``),
+        ``faces``, ``times``, ``fps``, ``name``, ``extras``: as :func:`read_pc2` /
+        :func:`read_mdd` give them. The file size is checked against the header.
+    """
+    if fmt == "mdd":
+        return _mdd_layout(path, mesh, faces, fps)
     head = _header(path, _PC2_HEADER, "PC2")
     if head["magic"] != PC2_MAGIC.rstrip(b"\0"):
         raise UnreadableFileError(f"{path}: not a PC2 file (no POINTCACHE2 header)")
     if int(head["version"]) != 1:
         raise UnreadableFileError(f"{path}: PC2 version {int(head['version'])}; only 1 is known")
     n_points, n_samples = int(head["points"]), int(head["samples"])
-    X = _positions(path, _PC2_HEADER.itemsize, n_samples, n_points, "<f4", "PC2")
+    _check_size(path, _PC2_HEADER.itemsize, n_samples, n_points, "PC2")
     base = PC2_DEFAULT_FPS if fps is None else float(fps)
     start, rate = float(head["start"]), float(head["rate"])
     if not (np.isfinite(start) and np.isfinite(rate)) or rate <= 0:
         raise UnreadableFileError(f"{path}: bad PC2 timing (start {start}, sample rate {rate})")
     times = (start + rate * np.arange(n_samples)) / base
     F = _faces_for(path, n_points, mesh, faces)
-    return Animation(X, F, times=times, fps=base / rate, name=path.stem,
-                     extras={"pc2_start_frame": np.float64(start),
-                             "pc2_sample_rate": np.float64(rate)})
+    return {"offset": _PC2_HEADER.itemsize, "n_frames": n_samples, "n_points": n_points,
+            "dtype": "<f4", "faces": F, "times": times, "fps": base / rate,
+            "name": path.stem, "extras": {"pc2_start_frame": np.float64(start),
+                                          "pc2_sample_rate": np.float64(rate)}}
 
 
 def read_mdd(path: str | os.PathLike, *, mesh=None, faces=None, fps: float | None = None,
@@ -117,13 +139,20 @@ def read_mdd(path: str | os.PathLike, *, mesh=None, faces=None, fps: float | Non
         As for :func:`read_pc2`.
     """
     path = Path(path)
+    lay = cache_layout(path, "mdd", mesh=mesh, faces=faces, fps=fps)
+    X = _positions(path, lay["offset"], lay["n_frames"], lay["n_points"], lay["dtype"], "MDD")
+    return Animation(X, lay["faces"], times=lay["times"], fps=lay["fps"], name=lay["name"],
+                     extras=lay["extras"])
+
+
+def _mdd_layout(path: Path, mesh, faces, fps) -> dict:
     head = _header(path, _MDD_HEADER, "MDD")
     n_frames, n_points = int(head["frames"]), int(head["points"])
     if n_frames <= 0 or n_points <= 0:
         raise UnreadableFileError(
             f"{path}: not an MDD file (header says {n_frames} frames of {n_points} points)")
     offset = _MDD_HEADER.itemsize + 4 * n_frames
-    X = _positions(path, offset, n_frames, n_points, ">f4", "MDD", extra=4 * n_frames)
+    _check_size(path, offset, n_frames, n_points, "MDD")
     with np.errstate(invalid="ignore"):  # a signalling NaN: handled as bad times below
         times = np.fromfile(path, dtype=">f4", count=n_frames,
                             offset=_MDD_HEADER.itemsize).astype(np.float64)
@@ -134,7 +163,23 @@ def read_mdd(path: str | os.PathLike, *, mesh=None, faces=None, fps: float | Non
     if fps is None and times is not None and n_frames > 1:
         fps = _nominal_fps(times)
     F = _faces_for(path, n_points, mesh, faces)
-    return Animation(X, F, times=times, fps=fps, name=path.stem, extras=extras)
+    return {"offset": offset, "n_frames": n_frames, "n_points": n_points, "dtype": ">f4",
+            "faces": F, "times": times, "fps": fps, "name": path.stem, "extras": extras}
+
+
+def open_pc2_frames(path: str | os.PathLike, *, mesh=None, faces=None,
+                    fps: float | None = None, **_ignored) -> FrameSource:
+    """Return a frame source over a ``.pc2`` (options and checks as :func:`read_pc2`):
+    frame ranges read from the file on demand, float32 as stored."""
+    path = Path(path)
+    return PositionalFrames(path, **cache_layout(path, "pc2", mesh=mesh, faces=faces, fps=fps))
+
+
+def open_mdd_frames(path: str | os.PathLike, *, mesh=None, faces=None,
+                    fps: float | None = None, **_ignored) -> FrameSource:
+    """Return a frame source over an ``.mdd`` (options and checks as :func:`read_mdd`)."""
+    path = Path(path)
+    return PositionalFrames(path, **cache_layout(path, "mdd", mesh=mesh, faces=faces, fps=fps))
 
 
 def _nominal_fps(times: np.ndarray) -> float | None:
@@ -160,9 +205,8 @@ def _header(path: Path, dtype: np.dtype, kind: str) -> np.void:
     return np.frombuffer(raw, dtype=dtype)[0]
 
 
-def _positions(path: Path, offset: int, n_frames: int, n_points: int, dtype: str, kind: str,
-               *, extra: int = 0) -> np.ndarray:
-    """Read ``(n_frames, n_points, 3)`` float32 after checking the file size; as float64."""
+def _check_size(path: Path, offset: int, n_frames: int, n_points: int, kind: str) -> None:
+    """Refuse a header whose counts the file size does not match (truncated, trailing)."""
     if n_frames <= 0 or n_points <= 0:
         raise UnreadableFileError(
             f"{path}: {kind} header declares {n_frames} frames of {n_points} points")
@@ -173,6 +217,12 @@ def _positions(path: Path, offset: int, n_frames: int, n_points: int, dtype: str
         raise UnreadableFileError(
             f"{path}: {kind} file {what}: its header declares {n_frames} frames of "
             f"{n_points} points ({need} bytes), the file has {have} bytes")
+
+
+def _positions(path: Path, offset: int, n_frames: int, n_points: int, dtype: str,
+               kind: str) -> np.ndarray:
+    """Read ``(n_frames, n_points, 3)`` float32 after checking the file size; as float64."""
+    _check_size(path, offset, n_frames, n_points, kind)
     X = np.fromfile(path, dtype=dtype, count=3 * n_frames * n_points, offset=offset)
     with np.errstate(invalid="ignore"):  # a signalling NaN: refused by Animation below
         return X.astype(np.float64).reshape(n_frames, n_points, 3)
