@@ -176,8 +176,10 @@ def test_default_output_names_and_no_overwrite(tmp_path, walk, anim, capsys):
     assert stream.read_bytes() == data
     walk.unlink()
     assert main(["-q", "decode", str(stream), "--engine", "python"]) == 0  # -> walk.npz
+    # written frame by frame (decode_frames): decode()'s frames to rounding (the basis
+    # product of one frame and of a cluster's frames sum in other orders)
     np.testing.assert_allclose(io.read(walk).vertices, spectramesh.decode(data).vertices,
-                               rtol=0, atol=0)
+                               rtol=0, atol=1e-13)
     assert main(["-q", "decode", str(stream), "--format", "glb"]) == 0
     assert io.read(tmp_path / "walk.glb").n_frames == 6
     before = walk.read_bytes()
@@ -415,9 +417,11 @@ def test_progress_bars_on_a_terminal_only(tmp_path, walk, capsys):
     for step in ("read", "encode", "quality", "write"):
         assert f"walk.npz: {step}" in text, text
     assert "/2 [" in text and "cluster/s" in text  # a bar over the two clusters
+    # (an .npz is written frame by frame as the frames are decoded: a bar over frames)
     code, seen = _on_terminal(["decode", stream, "-o", str(tmp_path / "d.npz")],
                               stream="stderr")
-    assert code == 0 and b"walk.smsh: decode" in seen and b"cluster/s" in seen
+    assert code == 0 and b"walk.smsh: decode" in seen and b"/6 [" in seen
+    assert b"frame/s" in seen
     # -q: nothing at all on the terminal.
     code, seen = _on_terminal(["decode", stream, "-o", str(tmp_path / "e.npz"), "-q"],
                               stream="stderr")
@@ -425,13 +429,13 @@ def test_progress_bars_on_a_terminal_only(tmp_path, walk, capsys):
     # stderr not a terminal: the summary line only, no bar.
     assert main(["decode", stream, "-o", str(tmp_path / "f.npz")]) == 0
     err = capsys.readouterr().err
-    assert "\r" not in err and "cluster/s" not in err
+    assert "\r" not in err and "frame/s" not in err
     assert len(err.strip().splitlines()) == 1
     # --progress (before or after the command): the bars all the same; -q still wins.
     for argv in (["--progress", "decode", stream], ["decode", stream, "--progress"]):
         assert main([*argv, "-o", str(tmp_path / "g.npz"), "-f"]) == 0
         err = capsys.readouterr().err
-        assert "walk.smsh: decode" in err and "cluster/s" in err and "\r" in err
+        assert "walk.smsh: decode" in err and "frame/s" in err and "\r" in err
     assert main(["decode", stream, "-o", str(tmp_path / "h.npz"), "--progress", "-q"]) == 0
     assert capsys.readouterr().err == ""
     # Rate control (the default encode) with its bar over the candidates it tries.

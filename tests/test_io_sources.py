@@ -125,3 +125,33 @@ def test_an_animation_is_a_source(clip):
 def test_missing_file(tmp_path):
     with pytest.raises(UnreadableFileError, match="no such file"):
         io.open_frames(tmp_path / "nothing.pc2")
+
+
+# ----------------------------------------------------------------------- long clips
+
+
+def test_long_clip_is_continuous_and_never_repeats(clip):
+    from spectramesh.samples.datasets import long_clip, long_clip_frames
+
+    L = long_clip(clip, 600, seed=3)
+    assert L.vertices.shape == (600, clip.n_vertices, 3)
+    assert np.array_equal(L.faces, clip.faces)
+    step = np.linalg.norm(np.diff(L.vertices, axis=0), axis=2).max()
+    src_step = np.linalg.norm(np.diff(clip.vertices, axis=0), axis=2).max()
+    assert step <= 2.0 * src_step  # no jump: ping-pong play, at most 1.5x speed
+    n = clip.n_frames
+    gaps = [np.abs(L.vertices[i:i + n] - L.vertices[j:j + n]).max()
+            for i in range(0, 500, 61) for j in range(i + 7, 500, 53)]
+    assert min(gaps) > 1e-3  # no window of the source's length repeats
+    again = np.concatenate([Y for _, Y in long_clip_frames(clip, 600, seed=3, chunk=77)])
+    assert np.array_equal(again, L.vertices)  # deterministic, chunking-independent
+
+
+def test_long_clip_checks_its_arguments(clip):
+    from spectramesh.errors import UsageError
+    from spectramesh.samples.datasets import long_clip_frames
+
+    for kw in ({"n_frames": 0}, {"n_frames": 10, "blend": 0.7},
+               {"n_frames": 10, "speed": (0, 1)}):
+        with pytest.raises(UsageError):
+            long_clip_frames(clip, **kw)

@@ -248,8 +248,8 @@ class Progress:
         finally:
             self.close()
 
-    def _counter(self, desc: str, total: int):
-        self._open(total, "cluster")
+    def _counter(self, desc: str, total: int, unit: str = "cluster"):
+        self._open(total, unit)
         return _StepBar(self, self._tqdm)
 
     def _open(self, total: int | None, unit: str | None) -> None:

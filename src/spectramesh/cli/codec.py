@@ -278,10 +278,11 @@ def _decode_name(fmt: str):
     return name
 
 
-def _cache_format(path: str) -> str | None:
-    """``"pc2"`` or ``"mdd"`` when ``path`` names a point cache, else None."""
-    low = str(path).lower()
-    return next((k for k in ("pc2", "mdd") if low.endswith("." + k)), None)
+def _streamed_format(path: str) -> str | None:
+    """The output format when ``path`` names one written frame by frame as the frames are
+    decoded (point caches, ``.npz``, OBJ folders), else None (written whole)."""
+    fmt = io.format_of(path, for_writing=True)
+    return fmt if fmt in ("pc2", "mdd", "npz", "objseq") else None
 
 
 class _Decoded:
@@ -291,31 +292,63 @@ class _Decoded:
         self.n_frames, self.n_vertices, self.n_faces = n_frames, n_vertices, n_faces
 
 
-def _decode_to_cache(data: bytes, out: str, kind: str, frames, info: dict, force: bool,
-                     lim_kw: dict, engine: str = "python"):
-    """Decode ``data`` straight into a PC2/MDD file (atomically); return a summary of the
-    animation written and the bytes written."""
+def _decode_streamed(data: bytes, out: str, kind: str, frames, info: dict, force: bool,
+                     lim_kw: dict, engine: str = "python", progress=False):
+    """Decode ``data`` straight into a PC2/MDD/NPZ file or an OBJ folder (atomically:
+    nothing is named until it is complete); return a summary of the animation written and
+    the bytes written. Memory holds one cluster's state and one frame."""
     import numpy as np  # defers numpy: start-up
 
-    from ..codec import decode_frames, frame_selection  # defers the codec: start-up
+    from ..codec import decode_frames, frame_selection, stream_faces  # defers the codec
+    from ..io.npz import NpzWriter  # defers numpy: start-up
+    from ..io.obj import ObjSequenceWriter  # defers numpy: start-up
     from ..io.pointcache import PC2_DEFAULT_FPS, CacheWriter  # defers numpy: start-up
 
     n = int(info["frames"])
     sel = frame_selection(frames, n)
     if sel.size == 0:
         raise UsageError("no frame selected")
-    fps = info.get("fps") or PC2_DEFAULT_FPS
+    n_vertices = int(info["vertices"])
     all_times = _stream_times(data)
-    t = (all_times if all_times is not None else np.arange(n) / fps)[sel]
-    with atomic_path(out, force=force, unnamed=True) as tmp:  # nothing named if killed
-        with open(tmp, "wb") as fh:
-            w = CacheWriter(fh, kind, sel.size, int(info["vertices"]), t, fps)
-            for _, X in decode_frames(data, sel, engine=engine, **lim_kw):
-                w.write(X)
-            w.close()
-            fh.flush()
-            size = fh.tell()
-    return _Decoded(sel.size, int(info["vertices"]), int(info["faces"])), size
+    if kind in ("pc2", "mdd"):
+        fps = info.get("fps") or PC2_DEFAULT_FPS
+        t = (all_times if all_times is not None else np.arange(n) / fps)[sel]
+    else:
+        fps = info.get("fps") or None
+        t = all_times[sel] if all_times is not None else None
+    faces = None if kind in ("pc2", "mdd") else stream_faces(data, **lim_kw)
+    with atomic_path(out, force=force, unnamed=kind != "objseq",
+                     directory=kind == "objseq") as tmp:
+        if kind == "objseq":
+            w = ObjSequenceWriter(tmp, sel.size, faces)
+            fh = None
+        else:
+            fh = open(tmp, "wb")
+            w = (CacheWriter(fh, kind, sel.size, n_vertices, t, fps) if faces is None else
+                 NpzWriter(fh, sel.size, n_vertices, faces, times=t, fps=fps,
+                           name=info.get("name")))
+        bar = progress("decode", sel.size, "frame") if progress else None
+        try:
+            try:
+                for _, X in decode_frames(data, sel, engine=engine, **lim_kw):
+                    w.write(X)
+                    if bar:
+                        bar.update()
+                w.close()
+            except BaseException:
+                w.abort()
+                raise
+            if fh is not None:
+                fh.flush()
+                size = fh.tell()
+            else:
+                size = sum(f.stat().st_size for f in Path(tmp).iterdir())
+        finally:
+            if bar:
+                bar.close()
+            if fh is not None:
+                fh.close()
+    return _Decoded(sel.size, n_vertices, int(info["faces"])), size
 
 
 def _stream_times(data: bytes):
@@ -385,11 +418,11 @@ def _decode_one(args, job: Job, progress: Progress, fmt: str, frames: slice | No
               "max_memory": args.max_memory}
     info = codec.stream_info(data)
     q = None
-    if original is None and out != STDIO and _cache_format(out) is not None:
-        # a point cache is written frame by frame as the frames are decoded
+    if original is None and out != STDIO and _streamed_format(out) is not None:
+        # written frame by frame as the frames are decoded: never held whole
         with progress.step("decode"), timed(times, "decode_s"):
-            anim, out_bytes = _decode_to_cache(data, out, _cache_format(out), frames,
-                                               info, force, lim_kw, engine)
+            anim, out_bytes = _decode_streamed(data, out, _streamed_format(out), frames,
+                                               info, force, lim_kw, engine, progress.bar)
     else:
         with progress.step("decode"), timed(times, "decode_s"):
             anim = codec.decode(data, frames=frames, progress=progress.bar, engine=engine,

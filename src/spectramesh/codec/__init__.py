@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 from .defaults import DEFAULT_TARGET_KG
 
 if TYPE_CHECKING:
-    from .api import decode, decode_frames, encode, stream_info
+    from .api import decode, decode_frames, encode, stream_faces, stream_info
     from .coders import ClusterState
     from .decoder import Decoder, frame_selection
     from .limits import DecodeCost, DecodeLimits
@@ -21,6 +21,7 @@ if TYPE_CHECKING:
 
 # name -> the module that defines it
 _HOMES = {"decode": "api", "decode_frames": "api", "encode": "api", "stream_info": "api",
+          "stream_faces": "api",
           "ClusterState": "coders", "Decoder": "decoder", "frame_selection": "decoder",
           "DecodeCost": "limits", "DecodeLimits": "limits", "DecoderFlags": "params",
           "EncodeParams": "params", "ParsedStream": "stream"}
@@ -48,4 +49,4 @@ def __dir__() -> list[str]:
 __all__ = ["DEFAULT_TARGET_KG", "ClusterState", "DecodeCost", "DecodeLimits", "Decoder",
            "DecoderFlags",
            "EncodeParams", "ParsedStream", "decode", "decode_frames", "encode", "frame_selection",
-           "stream_info"]
+           "stream_faces", "stream_info"]

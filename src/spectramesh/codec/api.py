@@ -22,6 +22,7 @@ from .ghost import (
     decode_ghost,
     decode_ghost_frames,
     encode_ghost,
+    ghost_faces,
     ghost_stream_info,
     ghost_target,
     is_ghost_stream,
@@ -206,6 +207,30 @@ def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
         yield from decode_ghost_frames(data, frames, max_states=max_states, limits=lim)
         return
     yield from single_decoder.decode_frames(data, frames, max_states=max_states, limits=lim)
+
+
+def stream_faces(data: bytes | bytearray | memoryview, *, limits: DecodeLimits | None = None,
+                 max_vertices: int | None = None, max_memory: int | str | None = None
+                 ) -> np.ndarray:
+    """Return the faces of a stream without decoding any position (a writer that streams
+    frames needs them first).
+
+    Parameters
+    ----------
+    data : bytes-like
+        The stream (single-resolution or ghost: the full mesh's faces).
+    limits, max_vertices, max_memory : optional
+        As for :func:`decode`.
+
+    Returns
+    -------
+    faces : (T, 3) int64
+        In the caller's vertex order, as :func:`decode` gives them.
+    """
+    lim = resolve_limits(limits, max_vertices=max_vertices, max_memory=max_memory)
+    if is_ghost_stream(data):
+        return ghost_faces(data, limits=lim)
+    return single_decoder.stream_faces(data, limits=lim)
 
 
 def stream_info(data: bytes | bytearray | memoryview) -> dict:

@@ -189,6 +189,15 @@ def decode(data: bytes | bytearray | memoryview, *, frames=None, progress: bool 
     return Animation(X, dec.faces, times=times, fps=p.fps or None, name=dec.stream.name)
 
 
+def stream_faces(data: bytes | bytearray | memoryview, *,
+                 limits: DecodeLimits | None = None) -> np.ndarray:
+    """Return the faces of a single-resolution stream (see
+    :func:`spectramesh.codec.stream_faces`)."""
+    stream = guard(ParsedStream, data)
+    check_limits(stream, limits, np.arange(min(1, stream.params.n_frames)), 1, streaming=True)
+    return guard(Decoder, stream).faces
+
+
 def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
                   max_states: int = 1, limits: DecodeLimits | None = None,
                   max_vertices: int | None = None, max_memory: int | str | None = None
@@ -233,8 +242,10 @@ def decode_frames(data: bytes | bytearray | memoryview, frames=None, *,
     iso = dec.stream.isolated
     for f in sel.tolist():
         j = int(labels[f])
-        # BLAS on one thread, as in decode()'s cluster tasks: the frames are then decode()'s
-        # bit for bit, whatever the thread count (not across the yield: that is the caller's)
+        # BLAS on one thread, as in decode()'s cluster tasks: a frame's bits do not depend on
+        # the thread count (not across the yield: that is the caller's). They equal
+        # decode()'s to rounding only (~1e-15): the basis product of one frame and that of
+        # a cluster's frames at once sum in different orders.
         with threadpool_limits(limits=1):
             if j in states:
                 states.move_to_end(j)

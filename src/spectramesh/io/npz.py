@@ -16,7 +16,7 @@ import numpy as np
 from numpy.lib import format as npy
 
 from ..animation import Animation
-from ..errors import ENVIRONMENT_ERRNOS, UnreadableFileError
+from ..errors import ENVIRONMENT_ERRNOS, InconsistentFramesError, UnreadableFileError
 from .sources import FrameSource, InMemoryFrames
 
 #: What damaged archives raise in zipfile, zlib, bz2, lzma and numpy's .npy parser.
@@ -182,6 +182,74 @@ def write_npz(path: str | Path, animation: Animation, **_options) -> None:
             arrays[k] = v
     with open(path, "wb") as fh:
         np.savez_compressed(fh, **arrays)
+
+
+# --------------------------------------------------------------------------- frame writer
+
+
+class NpzWriter:
+    """Write an ``.npz`` animation one frame at a time (what :func:`write_npz` writes,
+    deflated, with the ``vertices`` member streamed: memory holds one frame).
+
+    Parameters
+    ----------
+    fh : binary file
+        Open for writing, at its start (seekable).
+    n_frames, n_vertices : int
+        The shape of ``vertices``; exactly ``n_frames`` frames must follow.
+    faces : (T, 3) int64
+    times : (n_frames,) float64, optional
+    fps : float, optional
+    name : str, optional
+    """
+
+    def __init__(self, fh, n_frames: int, n_vertices: int, faces, *, times=None, fps=None,
+                 name=None):
+        self._zf = zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED)
+        self.n_vertices, self.left = int(n_vertices), int(n_frames)
+        small = {"faces": np.asarray(faces, dtype=np.int64)}
+        if times is not None:
+            small["times"] = np.asarray(times, dtype=np.float64)
+        if fps is not None:
+            small["fps"] = np.float64(fps)
+        if name:
+            small["name"] = np.str_(name)
+        self._small = small
+        self._member = self._zf.open("vertices.npy", "w", force_zip64=True)
+        npy.write_array_header_2_0(self._member, {
+            "descr": npy.dtype_to_descr(np.dtype("<f8")), "fortran_order": False,
+            "shape": (int(n_frames), self.n_vertices, 3)})
+
+    def write(self, X: np.ndarray) -> None:
+        """Append one frame ``(n_vertices, 3)``."""
+        X = np.asarray(X)
+        if X.shape != (self.n_vertices, 3):
+            raise InconsistentFramesError(f"a frame of shape {X.shape}, the animation has "
+                                          f"{self.n_vertices} vertices")
+        if self.left <= 0:
+            raise InconsistentFramesError("more frames than the header declares")
+        self._member.write(np.ascontiguousarray(X, dtype="<f8").tobytes())
+        self.left -= 1
+
+    def abort(self) -> None:
+        """Give up after a failure (a full disk): release the archive, write nothing more
+        (the caller removes the file)."""
+        for release in (self._member.close, self._zf.close):
+            try:
+                release()
+            except (OSError, ValueError):
+                pass  # the failure already reported is the one that matters
+        self._zf.fp = None  # nothing left for the archive's finaliser to write
+
+    def close(self) -> None:
+        """Check that every declared frame was written; write the other arrays."""
+        if self.left:
+            raise InconsistentFramesError(f"{self.left} declared frames were not written")
+        self._member.close()
+        for k, v in self._small.items():
+            with self._zf.open(k + ".npy", "w") as m:
+                npy.write_array(m, np.asanyarray(v), allow_pickle=False)
+        self._zf.close()
 
 
 # --------------------------------------------------------------------------- frame source

@@ -456,6 +456,52 @@ def write_obj_sequence(path: str | os.PathLike, animation: Animation, *,
         (p / name).write_bytes(data)
 
 
+class ObjSequenceWriter:
+    """Write one OBJ per frame into a folder as the frames come (what
+    :func:`write_obj_sequence` writes; memory holds one frame).
+
+    Parameters
+    ----------
+    path : path-like
+        The output folder (created if missing).
+    n_frames : int
+        Exactly this many frames must follow (it sets the names' width and headers).
+    faces : (T, 3) int64
+    precision : int, optional
+        As for :func:`write_obj_sequence`.
+    """
+
+    def __init__(self, path: str | os.PathLike, n_frames: int, faces, *,
+                 precision: int | None = None):
+        self._dir = Path(path)
+        self._dir.mkdir(parents=True, exist_ok=True)
+        self._names = _frame_names(int(n_frames))
+        self._faces = np.asarray(faces, dtype=np.int64)
+        self._precision, self._done = precision, 0
+
+    def write(self, X: np.ndarray) -> None:
+        """Write the next frame ``(V, 3)``."""
+        if self._done >= len(self._names):
+            raise InconsistentFramesError("more frames than declared")
+        one = Animation(np.asarray(X, dtype=np.float64)[None], self._faces)
+        text = next(_frame_texts(one, self._precision))
+        # the header names the frame's place in the whole sequence
+        head, _, rest = text.partition(b"\n")
+        head = (f"# spectramesh: frame {self._done + 1} of {len(self._names)}, "
+                f"{one.n_vertices} vertices").encode("ascii")
+        (self._dir / self._names[self._done]).write_bytes(head + b"\n" + rest)
+        self._done += 1
+
+    def abort(self) -> None:
+        """Give up after a failure: nothing to release (the caller removes the output)."""
+
+    def close(self) -> None:
+        """Check that every declared frame was written."""
+        if self._done != len(self._names):
+            raise InconsistentFramesError(
+                f"{len(self._names) - self._done} declared frames were not written")
+
+
 def write_obj_archive(path: str | os.PathLike, animation: Animation, *,
                       precision: int | None = None, folder: str | None = None,
                       compresslevel: int | None = None, file_name: str | None = None,

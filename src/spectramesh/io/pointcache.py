@@ -351,6 +351,9 @@ class CacheWriter:
         self.fh.write(np.ascontiguousarray(X, dtype=self._dtype).tobytes())
         self.left -= 1
 
+    def abort(self) -> None:
+        """Give up after a failure: nothing to release (the caller removes the output)."""
+
     def close(self) -> None:
         """Check that every declared frame was written."""
         if self.left:

@@ -1,5 +1,6 @@
 """Large test sequences anyone can make from a small one.
 
+:func:`long_clip` makes a long clip from a short one (time-warped, blended cycles).
 :func:`refine` turns an animation into a finer one with the same motion and real
 high-frequency detail: Loop subdivision of every frame with one connectivity, plus a fixed
 displacement along the rest-pose normals that is carried in each triangle's local frame, so
@@ -16,7 +17,7 @@ import scipy.sparse as sp
 from ..animation import Animation
 from ..errors import UsageError
 
-__all__ = ["loop_subdivision", "refine"]
+__all__ = ["long_clip", "long_clip_frames", "loop_subdivision", "refine"]
 
 #: Wavelength of the detail pattern in mean edge lengths of the finest mesh.
 DETAIL_WAVELENGTH = 5.0
@@ -222,3 +223,99 @@ def refine(animation: Animation, levels: int = 2, detail: float = 1.0, *,
         X = out
     name = f"{animation.name} refined {levels}" if animation.name else None
     return Animation(X, F, times=animation.times, fps=animation.fps, name=name)
+
+
+# --------------------------------------------------------------------------- long clips
+
+
+def _playhead(n_out: int, n_src: int, rng: np.random.Generator, speed: tuple[float, float]
+              ) -> np.ndarray:
+    """Return ``(n_out,)`` fractional source frames: a ping-pong play of ``n_src`` frames at
+    a rate that drifts smoothly within ``speed`` (no two cycles alike)."""
+    lo, hi = speed
+    knots = max(4, n_out // 50 + 2)  # a new rate every ~50 frames, smoothly interpolated
+    rates = rng.uniform(lo, hi, size=knots)
+    rate = np.interp(np.linspace(0, knots - 1, n_out), np.arange(knots), rates)
+    u = rng.uniform(0, n_src - 1) + np.concatenate([[0.0], np.cumsum(rate[:-1])])
+    period = 2.0 * (n_src - 1)
+    u = np.mod(u, period)
+    return np.where(u <= n_src - 1, u, period - u)  # forward, then back: continuous
+
+
+def long_clip_frames(animation: Animation, n_frames: int, *, seed: int = 0,
+                     speed: tuple[float, float] = (0.6, 1.5), blend: float = 0.4,
+                     chunk: int = 256):
+    """Yield a long clip made from ``animation`` chunk by chunk (see :func:`long_clip`):
+    ``(start, frames (m, V, 3) float64)``, so a caller can write it without holding it.
+    The arguments are checked at the call, not at the first frame."""
+    X = animation.vertices
+    n_src = X.shape[0]
+    if isinstance(n_frames, bool) or int(n_frames) != n_frames or n_frames < 1:
+        raise UsageError(f"n_frames must be a positive integer, got {n_frames!r}")
+    if n_src < 2:
+        raise UsageError("a long clip needs a source of at least 2 frames")
+    lo, hi = speed
+    if not (0 < lo <= hi) or not np.isfinite(hi):
+        raise UsageError(f"speed must be (low, high) with 0 < low <= high, got {speed!r}")
+    if not 0 <= blend <= 0.5:
+        raise UsageError(f"blend must be in [0, 0.5], got {blend!r}")
+    n_frames = int(n_frames)
+    rng = np.random.default_rng(seed)
+    heads = [_playhead(n_frames, n_src, rng, (lo, hi)) for _ in range(2)]
+    # the second voice's weight drifts slowly between 0 and ``blend``
+    knots = max(4, n_frames // 80 + 2)
+    wk = rng.uniform(0, blend, size=knots)
+    w = np.interp(np.linspace(0, knots - 1, n_frames), np.arange(knots), wk)
+
+    def sample(u: np.ndarray) -> np.ndarray:
+        i = np.minimum(np.floor(u).astype(np.int64), n_src - 2)
+        s = (u - i)[:, None, None]
+        return (1.0 - s) * X[i] + s * X[i + 1]
+
+    def chunks():
+        for a in range(0, n_frames, chunk):
+            b = min(a + chunk, n_frames)
+            ww = w[a:b, None, None]
+            yield a, (1.0 - ww) * sample(heads[0][a:b]) + ww * sample(heads[1][a:b])
+
+    return chunks()
+
+
+def long_clip(animation: Animation, n_frames: int, *, seed: int = 0,
+              speed: tuple[float, float] = (0.6, 1.5), blend: float = 0.4) -> Animation:
+    """Return a long clip made from a short one: time-warped, blended cycles.
+
+    Two play-heads run through the source forward and back (ping-pong: no jump at the
+    ends) at rates that drift smoothly within ``speed``; the output blends their
+    (linearly interpolated) poses with a weight that drifts in ``[0, blend]``. No two
+    cycles repeat, motion stays continuous, and the poses stay those of the source's
+    family: a long simulation-like cache from a short clip, deterministically.
+
+    Parameters
+    ----------
+    animation : Animation
+        The source clip (at least 2 frames).
+    n_frames : int
+        Frames of the result.
+    seed : int
+        Seed of the rates, phases and blend weights.
+    speed : (float, float)
+        Range of the play rate, in source frames per output frame.
+    blend : float
+        Largest weight of the second play-head, in ``[0, 0.5]``.
+
+    Returns
+    -------
+    Animation
+        ``vertices (n_frames, V, 3) float64``, the source's faces and fps, name
+        ``"<name> long <n_frames>"``. For clips too big to hold, write
+        :func:`long_clip_frames` to a file chunk by chunk instead.
+    """
+    if not isinstance(animation, Animation):
+        raise UsageError("long_clip() takes an Animation")
+    parts = long_clip_frames(animation, n_frames, seed=seed, speed=speed, blend=blend)
+    X = np.empty((int(n_frames), animation.n_vertices, 3))
+    for a, Y in parts:
+        X[a:a + Y.shape[0]] = Y
+    return Animation(X, animation.faces, fps=animation.fps,
+                     name=f"{animation.name or 'clip'} long {int(n_frames)}")

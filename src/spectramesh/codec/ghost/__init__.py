@@ -18,10 +18,10 @@ sent.
 
 from __future__ import annotations
 
-from .decoder import GhostDecoder, decode_ghost, decode_ghost_frames, ghost_stream_info
+from .decoder import GhostDecoder, decode_ghost, decode_ghost_frames, ghost_faces, ghost_stream_info
 from .encoder import AUTO_GHOST_VERTICES, DEFAULT_GHOST_VERTICES, encode_ghost, ghost_target
 from .format import GhostFlags, GhostStream, is_ghost_stream
 
 __all__ = ["AUTO_GHOST_VERTICES", "DEFAULT_GHOST_VERTICES", "GhostDecoder", "GhostFlags",
-           "GhostStream", "decode_ghost", "decode_ghost_frames", "encode_ghost",
+           "GhostStream", "decode_ghost", "decode_ghost_frames", "encode_ghost", "ghost_faces",
            "ghost_stream_info", "ghost_target", "is_ghost_stream"]

@@ -234,6 +234,14 @@ def _guarded_transfer(*args):
     return _guard(_transfer_task, *args)
 
 
+def ghost_faces(data, *, limits=None) -> np.ndarray:
+    """Return the full mesh's faces of a ghost stream (its CONNECTIVITY), nothing else
+    decoded."""
+    dec = _guard(GhostDecoder, data)
+    check_ghost_limits(dec.params.n_vertices, 1, limits, transfers=1)
+    return _guard(lambda: dec.faces, where=("CONNECTIVITY", None))
+
+
 def decode_ghost_frames(data, frames=None, *, max_states: int = 1, limits=None
                         ) -> Iterator[tuple[int, np.ndarray]]:
     """Yield decoded frames of a ghost stream one at a time (see
