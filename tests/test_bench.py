@@ -356,3 +356,23 @@ def test_replot_redraws_the_charts_from_the_csv(tmp_path):
     assert (tmp_path / "rd.csv").read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         ["rd.csv", *(p.name for p in files)])
+
+
+def test_bd_rate_within_a_distortion_range():
+    from spectramesh.bench.bdrate import bd_rate
+
+    d = np.array([0.05, 0.1, 0.3, 0.8, 1.5, 3.0, 6.0])
+    anchor = 1.0 / d  # rate falls as distortion grows
+    # the test codec: half the rate above KG 0.3, the same below it
+    test = np.where(d >= 0.3, 0.5 * anchor, anchor)
+    whole = bd_rate(test, d, anchor, d)
+    low = bd_rate(test, d, anchor, d, within=(None, 0.3))
+    mid = bd_rate(test, d, anchor, d, within=(0.3, 1.5))
+    high = bd_rate(test, d, anchor, d, within=(1.5, None))
+    assert mid.percent == pytest.approx(-50.0, abs=1.0)  # pchip bends near the kink at 0.3
+    assert high.percent == pytest.approx(-50.0, abs=1e-6)
+    assert abs(low.percent) < abs(mid.percent)  # only its top edge is halved
+    assert -50.0 < whole.percent < 0.0
+    assert (mid.low, mid.high) == pytest.approx((0.3, 1.5))
+    none = bd_rate(test, d, anchor, d, within=(10.0, 20.0))
+    assert np.isnan(none.percent) and "inside" in none.reason

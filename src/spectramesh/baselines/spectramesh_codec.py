@@ -100,7 +100,7 @@ class Spectramesh(Codec):
 #: KG targets (%) of the ``spectramesh_auto`` sweep (shown as "spectramesh"): from the
 #: streaming end (a few %) to near-lossless, so that every baseline's curve has a common
 #: range with it.
-AUTO_TARGETS = (6.0, 3.0, 1.5, 0.8, 0.5, 0.3, 0.15, 0.07)
+AUTO_TARGETS = (6.0, 3.0, 1.5, 0.8, 0.5, 0.3, 0.15, 0.07, 0.05)
 AUTO_TARGETS_QUICK = (2.0, 0.5)
 
 
@@ -117,6 +117,6 @@ class SpectrameshAuto(Spectramesh):
 
     def sweep(self, quick: bool = False, animation=None, budget_s: float | None = None,
               ) -> list[dict]:
-        """KG targets from a few percent to 0.07 % (quick: 2 % and 0.5 %)."""
+        """KG targets from 6 % to 0.05 % (quick: 2 % and 0.5 %)."""
         targets = AUTO_TARGETS_QUICK if quick else AUTO_TARGETS
         return [{"target_kg": t} for t in targets]

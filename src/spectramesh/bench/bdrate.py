@@ -89,7 +89,7 @@ def _log_rate_integral(q: np.ndarray, y: np.ndarray, lo: float, hi: float, metho
 
 
 def bd_rate(rate_test, dist_test, rate_anchor, dist_anchor, *, method: str = "pchip",
-            ) -> BDRate:
+            within: tuple[float | None, float | None] | None = None) -> BDRate:
     """Return the BD-rate of a test curve against an anchor curve.
 
     Parameters
@@ -101,6 +101,10 @@ def bd_rate(rate_test, dist_test, rate_anchor, dist_anchor, *, method: str = "pc
     method : {"pchip", "cubic"}
         Piecewise-cubic Hermite interpolation (default; any number of points >= 2) or the
         original least-squares cubic fit (needs 4 points per curve).
+    within : (low, high), optional
+        Integrate only over distortions in ``[low, high]`` (None: unbounded on that side),
+        e.g. ``(None, 0.3)`` for the high-quality end of a KG curve. The curves are still
+        interpolated through all their points.
 
     Returns
     -------
@@ -121,6 +125,17 @@ def bd_rate(rate_test, dist_test, rate_anchor, dist_anchor, *, method: str = "pc
     # quality axis: -log10(distortion), increasing along each front
     qt, qa = -np.log10(dt), -np.log10(da)
     lo, hi = max(qt[0], qa[0]), min(qt[-1], qa[-1])
+    if within is not None and hi > lo:
+        d_lo, d_hi = within
+        if d_hi is not None:
+            lo = max(lo, -np.log10(d_hi))
+        if d_lo is not None:
+            hi = min(hi, -np.log10(d_lo))
+        if not hi > lo:
+            return BDRate(nan, (f"the curves share no distortion range inside "
+                                f"[{d_lo}, {d_hi}] (test {dt.min():.4g}-{dt.max():.4g}, "
+                                f"anchor {da.min():.4g}-{da.max():.4g})"),
+                          nan, nan, rt.size, ra.size)
     if not hi > lo:
         return BDRate(nan, (f"no common distortion range (test {dt.min():.4g}-{dt.max():.4g}, "
                             f"anchor {da.min():.4g}-{da.max():.4g})"),

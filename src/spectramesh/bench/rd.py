@@ -46,6 +46,10 @@ COLUMNS = ["sequence", "codec", "params", "bytes", "bpvf", "kg", "lr", "lr_rel",
 _FLOAT = ["bpvf", "kg", "lr", "lr_rel", "sted", "encode_s", "decode_s", "peak_mb"]
 _INT = ["bytes", "connectivity_bytes", "frames", "vertices"]
 METRICS = ("kg", "lr", "sted")
+#: KG ranges (%) of the BD-rates beside the whole curve (issue 23): the high-quality end,
+#: the middle, the low-rate end; name -> (low, high), None unbounded.
+KG_RANGES = {"all": (None, None), "kg<0.3": (None, 0.3), "kg0.3-1.5": (0.3, 1.5),
+             "kg>1.5": (1.5, None)}
 DEFAULT_TIMEOUT_S = 3600.0
 
 
@@ -193,7 +197,8 @@ OWN = ("spectramesh", "spectramesh_auto")
 
 def bd_rows(rows: list[dict], test: str | None = None) -> list[dict]:
     """Return the BD-rate of ``test`` (default: each of :data:`OWN` present) against
-    every baseline, per sequence and metric."""
+    every baseline, per sequence and metric; for KG over the whole common range and over
+    each of :data:`KG_RANGES` (``range`` column)."""
     if test is None:
         present = [t for t in OWN if any(r["codec"] == t for r in rows)]
         return [x for t in present for x in bd_rows(rows, t)]
@@ -205,23 +210,27 @@ def bd_rows(rows: list[dict], test: str | None = None) -> list[dict]:
         for anchor in dict.fromkeys(r["codec"] for r in mine if r["codec"] not in OWN):
             a = [r for r in mine if r["codec"] == anchor]
             for metric in METRICS:
-                if not t:
-                    res = None
-                else:
-                    res = bd_rate([r["bpvf"] for r in t], [r[metric] for r in t],
-                                  [r["bpvf"] for r in a], [r[metric] for r in a])
-                out.append({
-                    "sequence": seq, "metric": metric, "test": test, "anchor": anchor,
-                    "bd_rate_percent": res.percent if res else float("nan"),
-                    "reason": res.reason if res else f"no {test} points",
-                    "low": res.low if res else float("nan"),
-                    "high": res.high if res else float("nan"),
-                })
+                for rng, within in (KG_RANGES.items() if metric == "kg" else
+                                    [("all", (None, None))]):
+                    if not t:
+                        res = None
+                    else:
+                        res = bd_rate([r["bpvf"] for r in t], [r[metric] for r in t],
+                                      [r["bpvf"] for r in a], [r[metric] for r in a],
+                                      within=within)
+                    out.append({
+                        "sequence": seq, "metric": metric, "range": rng, "test": test,
+                        "anchor": anchor,
+                        "bd_rate_percent": res.percent if res else float("nan"),
+                        "reason": res.reason if res else f"no {test} points",
+                        "low": res.low if res else float("nan"),
+                        "high": res.high if res else float("nan"),
+                    })
     return out
 
 
-BD_COLUMNS = ["sequence", "metric", "test", "anchor", "bd_rate_percent", "reason", "low",
-              "high"]
+BD_COLUMNS = ["sequence", "metric", "range", "test", "anchor", "bd_rate_percent", "reason",
+              "low", "high"]
 
 
 def write_bd(path, rows: list[dict]) -> None:

@@ -35,7 +35,15 @@ def _read_bd(path: Path) -> list[dict]:
         rows = list(csv.DictReader(fh))
     for r in rows:
         r["bd_rate_percent"] = float(r["bd_rate_percent"]) if r["bd_rate_percent"] else math.nan
+        r.setdefault("range", "all")  # written before the KG ranges existed
+        r["range"] = r["range"] or "all"
     return rows
+
+
+#: The BD-rate table's columns: (metric, range, heading).
+_BD_CELLS = [("kg", "all", "KG"), ("kg", "kg<0.3", "KG < 0.3 %"),
+             ("kg", "kg0.3-1.5", "KG 0.3–1.5 %"), ("kg", "kg>1.5", "KG > 1.5 %"),
+             ("lr", "all", "LR"), ("sted", "all", "STED")]
 
 
 def markdown_section(results, link_base=None) -> str:
@@ -106,19 +114,20 @@ def markdown_section(results, link_base=None) -> str:
         tbd = [r for r in bd if r.get("test", "spectramesh") == test]
         out += [f"#### BD-rate of *{codec_label(test)}* against each baseline", "",
                 "Bjøntegaard delta rate (piecewise-cubic interpolation of log-rate over "
-                "log-distortion, on the common range of each pair's Pareto fronts). "
+                "log-distortion, on the common range of each pair's Pareto fronts; the KG "
+                "ranges integrate only over that part of it). "
                 f"Negative: *{codec_label(test)}* needs that much less rate for the same "
                 "error.",
                 ""]
         out.append("| sequence | against | " + " | ".join(
-            f"BD-rate on {_METRIC_TITLE[k]}" for k in METRICS) + " |")
-        out.append("|---|---|" + "---|" * len(METRICS))
+            f"BD-rate on {title}" for _, _, title in _BD_CELLS) + " |")
+        out.append("|---|---|" + "---|" * len(_BD_CELLS))
         for seq in seqs:
             for anchor in dict.fromkeys(r["anchor"] for r in tbd if r["sequence"] == seq):
                 cells = []
-                for metric in METRICS:
+                for metric, rng, _ in _BD_CELLS:
                     hit = [r for r in tbd if r["sequence"] == seq and r["anchor"] == anchor
-                           and r["metric"] == metric]
+                           and r["metric"] == metric and r["range"] == rng]
                     if not hit:
                         cells.append("—")
                         continue
