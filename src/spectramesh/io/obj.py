@@ -35,6 +35,7 @@ from ..errors import (
     UnreadableFileError,
     UsageError,
 )
+from .sources import FrameSource, InMemoryFrames
 
 _ARCHIVE_SUFFIXES = (".tar", ".tar.gz", ".tgz", ".tar.xz", ".txz", ".tar.bz2", ".tbz2")
 
@@ -455,6 +456,52 @@ def write_obj_sequence(path: str | os.PathLike, animation: Animation, *,
         (p / name).write_bytes(data)
 
 
+class ObjSequenceWriter:
+    """Write one OBJ per frame into a folder as the frames come (what
+    :func:`write_obj_sequence` writes; memory holds one frame).
+
+    Parameters
+    ----------
+    path : path-like
+        The output folder (created if missing).
+    n_frames : int
+        Exactly this many frames must follow (it sets the names' width and headers).
+    faces : (T, 3) int64
+    precision : int, optional
+        As for :func:`write_obj_sequence`.
+    """
+
+    def __init__(self, path: str | os.PathLike, n_frames: int, faces, *,
+                 precision: int | None = None):
+        self._dir = Path(path)
+        self._dir.mkdir(parents=True, exist_ok=True)
+        self._names = _frame_names(int(n_frames))
+        self._faces = np.asarray(faces, dtype=np.int64)
+        self._precision, self._done = precision, 0
+
+    def write(self, X: np.ndarray) -> None:
+        """Write the next frame ``(V, 3)``."""
+        if self._done >= len(self._names):
+            raise InconsistentFramesError("more frames than declared")
+        one = Animation(np.asarray(X, dtype=np.float64)[None], self._faces)
+        text = next(_frame_texts(one, self._precision))
+        # the header names the frame's place in the whole sequence
+        head, _, rest = text.partition(b"\n")
+        head = (f"# spectramesh: frame {self._done + 1} of {len(self._names)}, "
+                f"{one.n_vertices} vertices").encode("ascii")
+        (self._dir / self._names[self._done]).write_bytes(head + b"\n" + rest)
+        self._done += 1
+
+    def abort(self) -> None:
+        """Give up after a failure: nothing to release (the caller removes the output)."""
+
+    def close(self) -> None:
+        """Check that every declared frame was written."""
+        if self._done != len(self._names):
+            raise InconsistentFramesError(
+                f"{len(self._names) - self._done} declared frames were not written")
+
+
 def write_obj_archive(path: str | os.PathLike, animation: Animation, *,
                       precision: int | None = None, folder: str | None = None,
                       compresslevel: int | None = None, file_name: str | None = None,
@@ -516,3 +563,42 @@ def _safe_name(name: str) -> str:
 
 __all__ = ["read_obj_sequence", "write_obj_sequence", "write_obj_archive", "fan_triangles",
            "natural_key"]
+
+
+# --------------------------------------------------------------------------- frame source
+
+
+class ObjFrames(FrameSource):
+    """One ``.obj`` file per frame, parsed when its frame is asked for."""
+
+    def __init__(self, path: str, fps=None):
+        files = _listed_files(path)
+        if not files:
+            raise UnreadableFileError(f"{path}: no .obj files found")
+        files.sort(key=lambda f: natural_key(str(f)))
+        self._files, self._cache = files, {}
+        first = _parse_obj(_read_bytes(files[0]), str(files[0]), self._cache)
+        self._first = first
+        p = Path(path)
+        name = p.name if p.is_dir() else (p.stem if len(files) == 1 else p.parent.name)
+        super().__init__(n_frames=len(files), faces=first.faces, fps=fps, name=name or None,
+                         first=first.vertices[None], label=str(path))
+
+    def _read(self, start, stop):
+        out = np.empty((stop - start, self.n_vertices, 3))
+        for i in range(start, stop):
+            f = self._files[i]
+            frame = self._first if i == 0 else _parse_obj(_read_bytes(f), str(f), self._cache)
+            _check_same(self._first, frame, str(self._files[0]), str(f))
+            out[i - start] = frame.vertices
+        return out
+
+
+def open_obj_frames(path: str | os.PathLike, *, fps: float | None = None,
+                    **_ignored) -> FrameSource:
+    """Return a frame source over per-frame OBJ files: each file parsed when its frame is
+    read (an archive is read whole: a compressed tar has no random access)."""
+    s = str(path)
+    if s.lower().endswith(_ARCHIVE_SUFFIXES):
+        return InMemoryFrames(read_obj_sequence(path, fps=fps), s)
+    return ObjFrames(s, fps=fps)
