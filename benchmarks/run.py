@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from bench_native import native_section, run_native  # the native section (issue 21)
+from bench_web_page import run_web_page, web_page_section  # three.js (issue 22)
 
 from spectramesh.runtime.parallel import child_env
 
@@ -715,9 +716,10 @@ def _load(name: str, default):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sections", nargs="*",
-                    default=["eigen", "codec", "tools", "rd", "dask", "big", "native"],
+                    default=["eigen", "codec", "tools", "rd", "dask", "big", "native",
+                             "webpage"],
                     choices=["eigen", "codec", "tools", "rd", "dask", "big", "native",
-                             "none"],
+                             "webpage", "none"],
                     help="sections to run now; the page is rendered from the stored "
                          "results of every section (docs/bench/)")
     ap.add_argument("--only", nargs="*",
@@ -812,6 +814,12 @@ def main(argv=None) -> int:
                      if r["label"] not in fresh]
         _store("native.json", {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                                "machine": machine(), "version": __version__, "rows": rows})
+    if "webpage" in run:
+        w = run_web_page(DATA)
+        if w:
+            w.update(when=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                     machine=machine(), version=__version__)
+            _store("web_page.json", w)
     if "dask" in run:
         d = run_dask()
         if d:
@@ -926,6 +934,7 @@ def main(argv=None) -> int:
             "",
         ]
     text += native_section(_load("native.json", None))
+    text += web_page_section(_load("web_page.json", None))
     if dask:
         text += [
             "## Many clips on Dask",
