@@ -357,3 +357,21 @@ def test_served_page_fetches_nothing_outside_the_package(browser, server, clip):
     assert any(u.endswith("/dist/smsh.wasm") for u in urls)
     assert any(u.endswith("/node_modules/three/build/three.module.js") for u in urls)
     json.dumps(urls)
+
+
+def test_plugin_refuses_a_stream_of_another_mesh(browser, server, clip):
+    """A primitive whose vertex count is not its stream's fails the load, with a message
+    the page shows (no hang, nothing uncaught)."""
+    from spectramesh.io.gltf import write_gltf
+
+    base, data = server
+    other = codec.decode((ROOT / "tests" / "fixtures" / "v1_1_auto.smsh").read_bytes(),
+                         frames=slice(0, 1))
+    write_gltf(data / "wrong.glb", other, embed_stream=clip["stream"])
+    b = browser
+    _open(b, f"{base}/example/index.html?src=/data/wrong.glb")
+    text = b.wait_for("smshExample.state.error", timeout=60)
+    V = clip["X"].shape[1]
+    assert f"has {other.n_vertices} vertices, its stream {V}" in text, text
+    assert _state(b)["frames"] is None
+    assert b.console_errors() == []
