@@ -243,6 +243,8 @@ def test_drag_and_drop(browser, server, clip):
     base, _ = server
     b = browser
     _open(b, f"{base}/example/index.html")
+    # a file dropped while another is opening replaces it (that decode is stopped)
+    b.evaluate("smshExample.openURL('/data/clip.smsh'), 1")
     b.evaluate(
         "fetch('/data/clip.smsh').then(r => r.arrayBuffer()).then(buf => {"
         " const dt = new DataTransfer();"

@@ -222,6 +222,9 @@ export class SMSHVertexAnimation extends EventDispatcher {
    */
   start(bytes, options = {}) {
     const t0 = now();
+    // dispose() stops the decode (and its Worker) unless the caller brought a signal
+    this._abort = typeof AbortController === 'function' && !options.signal ? new AbortController() : null;
+    if (this._abort) options = { ...options, signal: this._abort.signal };
     let first, firstFailed;
     const firstFrame = new Promise((res, rej) => { first = res; firstFailed = rej; });
     this._onFirst = () => {
@@ -229,7 +232,7 @@ export class SMSHVertexAnimation extends EventDispatcher {
       first(this);
     };
     decode(bytes, { ...options, onProgress: (c) => this._chunk(c) }).then((result) => {
-      if (!this.complete && result && result.positions) {
+      if (!this._disposed && !this.complete && result && result.positions) {
         // a decode that gave no (or not every) chunk: take the frames from the result
         this._chunk({ first: 0, count: this.frameCount, positions: result.positions });
       }
@@ -239,14 +242,22 @@ export class SMSHVertexAnimation extends EventDispatcher {
     }, (error) => {
       firstFailed(error);
       this._settle.reject(error);
-      this.dispatchEvent({ type: 'error', error });
+      if (!this._disposed) this.dispatchEvent({ type: 'error', error });
     });
     return firstFrame;
   }
 
   _chunk({ first, count, positions }) {
+    if (this._disposed) return;
     const n = this.vertexCount * 3;
-    this.positions.set(positions.subarray(0, count * n), first * n);
+    if (this.decodedCount === 0 && positions.buffer.byteLength === this.positions.byteLength &&
+        positions.byteOffset === first * n * 4) {
+      // decode() hands views of its result's array: keep that one, not a second copy
+      this.positions = new Float32Array(positions.buffer);
+      this._adopted = true;
+    } else if (!this._adopted || positions.buffer !== this.positions.buffer) {
+      this.positions.set(positions.subarray(0, count * n), first * n);
+    }
     let added = 0;
     for (let f = first; f < first + count; f++) {
       if (!this.available[f]) {
@@ -294,8 +305,10 @@ export class SMSHVertexAnimation extends EventDispatcher {
     this.dispatchEvent({ type: 'frame', frame: f });
   }
 
-  /** Drop the decoded frames (the geometry stays as shown). */
+  /** Stop the decode and drop the decoded frames (the geometry stays as shown). */
   dispose() {
+    this._disposed = true;
+    if (this._abort) this._abort.abort();
     this.positions = new Float32Array(0);
     this.available = new Uint8Array(this.frameCount);
   }
