@@ -383,12 +383,20 @@ export class SMSHLoader extends Loader {
     loader.setResponseType('arraybuffer');
     loader.setRequestHeader(this.requestHeader);
     loader.setWithCredentials(this.withCredentials);
+    // as GLTFLoader: the manager sees the url until the mesh is made (or fails)
     const fail = (e) => {
       if (onError) onError(e);
       else console.error(e);
       this.manager.itemError(url);
+      this.manager.itemEnd(url);
     };
-    loader.load(url, (buffer) => this.parse(buffer, onLoad, fail), onProgress, fail);
+    this.manager.itemStart(url);
+    loader.load(url, (buffer) => {
+      this.parseAsync(buffer).then((mesh) => {
+        onLoad(mesh);
+        this.manager.itemEnd(url);
+      }, fail);
+    }, onProgress, fail);
   }
 
   /**
