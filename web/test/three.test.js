@@ -76,6 +76,13 @@ test('the clip plays through an AnimationMixer at the stream times', opt, async 
   }
   mixer.setTime(clip.duration + a.timeOf(2) + 1e-4); // loops
   assert.equal(mesh.smshFrame, 2);
+  // a clone shares the geometry and the animation, and plays the same clip
+  const twin = mesh.clone();
+  assert.equal(twin.smsh, a);
+  const m2 = new THREE.AnimationMixer(twin);
+  m2.clipAction(twin.animations[0]).play();
+  m2.setTime(a.timeOf(3) + 1e-4);
+  assert.equal(twin.smshFrame, 3);
 });
 
 test('seek rounds and clamps; frames shown as they arrive', opt, async () => {

@@ -328,18 +328,27 @@ export class SMSHMesh extends Mesh {
     super(geometry, material);
     this.type = 'SMSHMesh';
     /** @type {SMSHVertexAnimation} */
-    this.smsh = animation;
-    this.name = animation.name || '';
-    this.animations = [animation.createClip('.smshFrame')];
+    this.smsh = animation || null;
+    if (animation) {
+      this.name = animation.name || '';
+      this.animations = [animation.createClip('.smshFrame')];
+    }
+  }
+
+  /** A clone shares the geometry, hence the animation (as Mesh.clone shares geometry). */
+  copy(source, recursive) {
+    super.copy(source, recursive);
+    this.smsh = source.smsh;
+    return this;
   }
 
   /** The frame shown (what the clip's track sets). */
   get smshFrame() {
-    return this.smsh.frame;
+    return this.smsh ? this.smsh.frame : 0;
   }
 
   set smshFrame(value) {
-    this.smsh.seek(value);
+    if (this.smsh) this.smsh.seek(value);
   }
 }
 

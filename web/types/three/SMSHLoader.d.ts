@@ -88,8 +88,9 @@ export class SMSHVertexAnimation extends EventDispatcher<SMSHVertexAnimationEven
 
 /** A Mesh playing a .smsh stream; `animations[0]` is its clip for an AnimationMixer. */
 export class SMSHMesh extends Mesh {
-  constructor(geometry: BufferGeometry, material: Material, animation: SMSHVertexAnimation);
-  readonly smsh: SMSHVertexAnimation;
+  constructor(geometry?: BufferGeometry, material?: Material, animation?: SMSHVertexAnimation);
+  /** Its animation (shared by clones; what the loader always sets). */
+  smsh: SMSHVertexAnimation;
   /** The frame shown; what the clip's track sets. */
   smshFrame: number;
 }
