@@ -25,6 +25,7 @@ import {
   BufferAttribute,
   BufferGeometry,
   Box3,
+  DoubleSide,
   DynamicDrawUsage,
   EventDispatcher,
   FileLoader,
@@ -431,7 +432,7 @@ export class SMSHLoader extends Loader {
     geometry.setIndex(new BufferAttribute(header.faces, 1));
     const animation = new SMSHVertexAnimation(geometry, header);
     const material = this.material ||
-      new MeshStandardMaterial({ color: 0xb8b8b8, roughness: 0.65, metalness: 0.0, side: 2 });
+      new MeshStandardMaterial({ color: 0xb8b8b8, roughness: 0.65, metalness: 0.0, side: DoubleSide });
     const mesh = new SMSHMesh(geometry, material, animation);
     await animation.start(bytes, this.decoderOptions);
     return mesh;
