@@ -1,0 +1,105 @@
+/**
+ * The steps of a decode, shared by the calling thread and the Worker: open, metadata and
+ * faces, then the requested frames cluster by cluster.
+ *
+ * @module spectramesh-web/steps
+ * @private
+ */
+
+import { SmshError, SmshStream, Status } from './wasm.js';
+
+/**
+ * `[first, count]` of the frames asked for (all when `frames` is omitted).
+ * @param {unknown} frames
+ * @param {number} total frames of the stream
+ * @returns {[number, number]}
+ */
+export function resolveFrames(frames, total) {
+  if (frames === undefined || frames === null) return [0, total];
+  if (!Array.isArray(frames) || frames.length !== 2 ||
+      !frames.every((x) => Number.isInteger(x))) {
+    throw SmshError.of(Status.INVALID_ARGUMENT,
+      `frames must be [first, count] (two integers), got ${JSON.stringify(frames)}`);
+  }
+  const [first, count] = frames;
+  if (first < 0 || count < 1 || first + count > total) {
+    throw SmshError.of(Status.INVALID_ARGUMENT,
+      `frames [${first}, ${count}] out of range: the stream has ${total} frames ` +
+      '(first >= 0, count >= 1, first + count <= frames)');
+  }
+  return [first, count];
+}
+
+/**
+ * The decode calls for frames `first .. first + count - 1`: the runs of consecutive frames
+ * of one cluster, the runs of a cluster together (each cluster's basis built once), the
+ * clusters in the order of their first frame in the range; a run longer than
+ * `chunkFrames` (> 0) split into pieces of that many frames.
+ * @param {{frameCluster(f: number): number}} stream
+ * @param {number} first
+ * @param {number} count
+ * @param {number} [chunkFrames] 0 or omitted: one piece per run
+ * @returns {{first: number, count: number, cluster: number}[]}
+ */
+export function planChunks(stream, first, count, chunkFrames = 0) {
+  /** @type {Map<number, {first: number, count: number, cluster: number}[]>} */
+  const byCluster = new Map();
+  let start = first;
+  let cluster = stream.frameCluster(first);
+  const end = first + count;
+  for (let f = first + 1; f <= end; f++) {
+    const c = f < end ? stream.frameCluster(f) : NaN;
+    if (c !== cluster) {
+      if (!byCluster.has(cluster)) byCluster.set(cluster, []);
+      byCluster.get(cluster)?.push({ first: start, count: f - start, cluster });
+      start = f;
+      cluster = c;
+    }
+  }
+  const step = Number.isInteger(chunkFrames) && chunkFrames > 0 ? chunkFrames : Infinity;
+  const out = [];
+  for (const runs of byCluster.values()) {
+    for (const run of runs) {
+      for (let f = run.first; f < run.first + run.count; f += step) {
+        out.push({ first: f, count: Math.min(step, run.first + run.count - f), cluster: run.cluster });
+      }
+    }
+  }
+  return out;
+}
+
+/**
+ * The decode as a sequence of messages: one `meta` (metadata and faces), then one
+ * `chunk` per decode call (its frames' positions, a new Float32Array). The stream is
+ * closed when the sequence ends or is abandoned (`return()`).
+ * @param {any} module
+ * @param {ArrayBuffer|ArrayBufferView} bytes
+ * @param {{frames?: [number, number], limits?: object, chunkFrames?: number}} options
+ * @returns {Generator<import('../types/index.js').DecodeMessage, void, void>}
+ */
+export function* decodeSteps(module, bytes, { frames, limits, chunkFrames } = {}) {
+  const s = SmshStream.open(module, bytes, { limits });
+  try {
+    const F = s.frameCount;
+    const [first, count] = resolveFrames(frames, F);
+    if (first === 0 && count === F) s.checkLimits(limits); // what spectramesh.decode checks
+    const times = s.times;
+    yield {
+      type: 'meta',
+      faces: s.faces(),
+      vertexCount: s.vertexCount,
+      frameCount: count,
+      firstFrame: first,
+      streamFrameCount: F,
+      clusterCount: s.clusterCount,
+      fps: s.fps,
+      times: times ? times.slice(first, first + count) : null,
+      name: s.name,
+    };
+    for (const c of planChunks(s, first, count, chunkFrames)) {
+      yield { type: 'chunk', first: c.first, count: c.count, positions: s.decodeFrames(c.first, c.count) };
+    }
+  } finally {
+    s.close();
+  }
+}
