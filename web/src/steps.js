@@ -78,11 +78,16 @@ export function planChunks(stream, first, count, chunkFrames = 0) {
  * @returns {Generator<import('../types/index.js').DecodeMessage, void, void>}
  */
 export function* decodeSteps(module, bytes, { frames, limits, chunkFrames } = {}) {
-  const s = SmshStream.open(module, bytes, { limits });
+  // The whole clip: opened without limits (reading the sections that describe the stream
+  // is cheap: bounded by its bytes), then refused before anything expensive when a full
+  // decode is beyond them, as spectramesh.decode does (the same message, figures
+  // included). A range: the limits of opening it (one frame at a time, one cluster).
+  const whole = frames === undefined || frames === null;
+  const s = SmshStream.open(module, bytes, { limits: whole ? { unlimited: true } : limits });
   try {
     const F = s.frameCount;
     const [first, count] = resolveFrames(frames, F);
-    if (first === 0 && count === F) s.checkLimits(limits); // what spectramesh.decode checks
+    if (first === 0 && count === F) s.checkLimits(limits);
     const times = s.times;
     yield {
       type: 'meta',
