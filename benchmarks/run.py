@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from bench_native import native_section, run_native  # the native section (issue 21)
+from bench_web import run_web, stamp, web_section  # the web section (issue 22)
 
 from spectramesh.runtime.parallel import child_env
 
@@ -715,8 +716,8 @@ def _load(name: str, default):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sections", nargs="*",
-                    default=["eigen", "codec", "tools", "rd", "dask", "big", "native"],
-                    choices=["eigen", "codec", "tools", "rd", "dask", "big", "native",
+                    default=["eigen", "codec", "tools", "rd", "dask", "big", "native", "web"],
+                    choices=["eigen", "codec", "tools", "rd", "dask", "big", "native", "web",
                              "none"],
                     help="sections to run now; the page is rendered from the stored "
                          "results of every section (docs/bench/)")
@@ -812,6 +813,8 @@ def main(argv=None) -> int:
                      if r["label"] not in fresh]
         _store("native.json", {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                                "machine": machine(), "version": __version__, "rows": rows})
+    if "web" in run:
+        _store("web.json", stamp(run_web(DATA, args.only), machine(), __version__))
     if "dask" in run:
         d = run_dask()
         if d:
@@ -926,6 +929,7 @@ def main(argv=None) -> int:
             "",
         ]
     text += native_section(_load("native.json", None))
+    text += web_section(_load("web.json", None))
     if dask:
         text += [
             "## Many clips on Dask",

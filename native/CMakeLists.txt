@@ -73,11 +73,16 @@ if(EMSCRIPTEN)
   list(JOIN smsh_exports "," smsh_exports_csv)
   add_executable(smsh_wasm $<TARGET_OBJECTS:smsh_objects>)
   set_target_properties(smsh_wasm PROPERTIES OUTPUT_NAME smsh SUFFIX .mjs)
-  target_link_options(smsh_wasm PRIVATE -fexceptions -sALLOW_MEMORY_GROWTH=1
+  # libsmsh throws: the exception scheme (-fexceptions, emscripten's JS-based; or
+  # -fwasm-exceptions, WebAssembly's own) and extra flags (e.g. -msimd128) are options.
+  set(SMSH_WASM_EXCEPTIONS -fexceptions CACHE STRING "-fexceptions or -fwasm-exceptions")
+  set(SMSH_WASM_FLAGS "" CACHE STRING "extra compile and link flags of the WASM build")
+  separate_arguments(smsh_wasm_flags UNIX_COMMAND "${SMSH_WASM_FLAGS}")
+  target_link_options(smsh_wasm PRIVATE ${SMSH_WASM_EXCEPTIONS} ${smsh_wasm_flags} -sALLOW_MEMORY_GROWTH=1
     -sMAXIMUM_MEMORY=4GB -sMODULARIZE=1 -sEXPORT_ES6=1 -sEXPORT_NAME=createSmsh
     -sENVIRONMENT=web,worker -sEXPORTED_FUNCTIONS=${smsh_exports_csv}
     -sEXPORTED_RUNTIME_METHODS=UTF8ToString)
-  target_compile_options(smsh_objects PRIVATE -fexceptions)
+  target_compile_options(smsh_objects PRIVATE ${SMSH_WASM_EXCEPTIONS} ${smsh_wasm_flags})
   return()
 endif()
 

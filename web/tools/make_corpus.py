@@ -44,8 +44,8 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "tests" / "golden")]
 
 import cases as golden  # noqa: E402  tests/golden/cases.py
-import test_malformed as tm  # noqa: E402  its helpers (reheader, with_section, ...)
 
+import test_malformed as tm  # noqa: E402  its helpers (reheader, with_section, ...)
 from spectramesh import Animation, codec  # noqa: E402
 from spectramesh.bitstream import SectionTag, read_container, write_container  # noqa: E402
 from spectramesh.errors import SpectrameshError  # noqa: E402
@@ -270,7 +270,8 @@ def malformed_streams(small: bytes, rich: bytes, frame_streams: dict[str, bytes]
     for n_vertices, n_frames in ((2, 4), (42, 0)):
         yield "params_field", tm.with_section(
             s, SectionTag.PARAMS, tm._params(s, n_vertices=n_vertices, n_frames=n_frames))
-    yield "params_varint", tm.with_section(s, SectionTag.PARAMS, bytes([4, 42 | 0x80, 0]) + good[2:])
+    yield "params_varint", tm.with_section(s, SectionTag.PARAMS,
+                                           bytes([4, 42 | 0x80, 0]) + good[2:])
     # CLUSTERS
     from spectramesh.coding.entropy import encode_bands
 
