@@ -79,13 +79,6 @@ def plan(h, F):
 t, c0 = now(), time.process_time()
 h = opened()
 F, V = so.smsh_frames(h), so.smsh_vertices(h)
-X = np.empty((F, V, 3), np.float32)
-for a, n in plan(h, F):
-    assert so.smsh_decode_frames_f32(h, a, n, X[a:a + n].ctypes.data, n * V * 3) == 0
-so.smsh_close(h)
-out.update(total_s=now() - t, total_cpu_s=time.process_time() - c0, frames=F, vertices=V)
-t, c0 = now(), time.process_time()
-h = opened()
 one = np.empty((V, 3), np.float32)
 assert so.smsh_decode_frames_f32(h, 0, 1, one.ctypes.data, V * 3) == 0
 out["first_frame_s"] = now() - t
@@ -98,6 +91,13 @@ while f < F and so.smsh_frame_cluster(h, f) == so.smsh_frame_cluster(h, 0):
     f += 1
 so.smsh_close(h)
 out["per_frame_ms"] = 1000 * float(np.median(steps)) if steps else None
+t, c0 = now(), time.process_time()
+h = opened()
+X = np.empty((F, V, 3), np.float32)
+for a, n in plan(h, F):
+    assert so.smsh_decode_frames_f32(h, a, n, X[a:a + n].ctypes.data, n * V * 3) == 0
+so.smsh_close(h)
+out.update(total_s=now() - t, total_cpu_s=time.process_time() - c0, frames=F, vertices=V)
 X.tofile(out_path)
 print("RESULT " + json.dumps(out))
 """

@@ -73,9 +73,12 @@ if(EMSCRIPTEN)
   list(JOIN smsh_exports "," smsh_exports_csv)
   add_executable(smsh_wasm $<TARGET_OBJECTS:smsh_objects>)
   set_target_properties(smsh_wasm PROPERTIES OUTPUT_NAME smsh SUFFIX .mjs)
-  # libsmsh throws: the exception scheme (-fexceptions, emscripten's JS-based; or
-  # -fwasm-exceptions, WebAssembly's own) and extra flags (e.g. -msimd128) are options.
-  set(SMSH_WASM_EXCEPTIONS -fexceptions CACHE STRING "-fexceptions or -fwasm-exceptions")
+  # libsmsh throws: WebAssembly's own exceptions (-fwasm-exceptions: Chromium >= 95,
+  # Firefox >= 100, Safari >= 15.2, Node >= 17) make a smaller module (0.68 MB and a 17 kB
+  # .mjs, against 0.81 MB and 39 kB with emscripten's JS-based -fexceptions) and decode at
+  # the same speed (W1, docs/benchmarks.md "WebAssembly decoder"); -msimd128 gained nothing
+  # measurable (Debian's Eigen 3.4 has no WebAssembly SIMD kernels). Both are options.
+  set(SMSH_WASM_EXCEPTIONS -fwasm-exceptions CACHE STRING "-fwasm-exceptions or -fexceptions")
   set(SMSH_WASM_FLAGS "" CACHE STRING "extra compile and link flags of the WASM build")
   separate_arguments(smsh_wasm_flags UNIX_COMMAND "${SMSH_WASM_FLAGS}")
   target_link_options(smsh_wasm PRIVATE ${SMSH_WASM_EXCEPTIONS} ${smsh_wasm_flags} -sALLOW_MEMORY_GROWTH=1
