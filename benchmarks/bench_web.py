@@ -14,7 +14,8 @@ bounding-box diagonal, and the ``.wasm`` size raw and gzipped (level 9).
 
 ``python benchmarks/run.py --sections web [--only samba_6x600 tiny]`` runs it alone;
 ``tiny`` (a synthetic sphere, no data needed) only when named. ``SMSH_WEB_ROUNDS``
-(default 3) sets the rounds.
+(default 3) sets the rounds; ``SMSH_BENCH_STREAMS=DIR`` takes ``DIR/<label>.smsh``, when
+there, instead of encoding the stream again (the row says so).
 """
 
 from __future__ import annotations
@@ -159,7 +160,16 @@ def run_web(data_dir: Path, only: list[str] | None) -> dict:
                 rows.append({**row, "skipped": why})
                 continue
             stream = tmp / f"{label}.smsh"
-            row.update(_child(_ENCODE, src, stream, json.dumps(params)))
+            cached = Path(os.environ.get("SMSH_BENCH_STREAMS", "/nonexistent")) / f"{label}.smsh"
+            if cached.is_file():  # a stream encoded before with these parameters
+                from spectramesh.codec import stream_info
+
+                info = stream_info(cached.read_bytes())
+                shutil.copy(cached, stream)
+                row.update(bytes=info["bytes"], frames=info["frames"], vertices=info["vertices"],
+                           clusters=len(info["clusters"]), stream=str(cached))
+            else:
+                row.update(_child(_ENCODE, src, stream, json.dumps(params)))
             nat, web = [], []
             for i in range(rounds):
                 nat.append(_child(_NATIVE, LIB, stream, tmp / "native.f32"))
