@@ -245,9 +245,15 @@ def web_section(stored: dict | None) -> list[str]:
         if "skipped" in r:
             continue
         w = r["wasm"]
-        out.append(f"- **{r['label']}**: {r['note']}; {r['rounds']} rounds (totals native "
+        per_round = [b / a for a, b in zip(r["all_rounds"]["native"], r["all_rounds"]["wasm"],
+                                           strict=True)]
+        src = f" (the stream `{r['stream']}`, encoded before)" if r.get("stream") else ""
+        out.append(f"- **{r['label']}**: {r['note']}{src}; {r['rounds']} rounds (totals native "
                    f"{', '.join(f'{x:.2f}' for x in r['all_rounds']['native'])} s, WASM "
-                   f"{', '.join(f'{x:.2f}' for x in r['all_rounds']['wasm'])} s); "
+                   f"{', '.join(f'{x:.2f}' for x in r['all_rounds']['wasm'])} s: "
+                   f"{', '.join(f'{x:.2f}×' for x in per_round)} round by round); first frame "
+                   f"CPU time native {_f(r['native'].get('first_frame_cpu_s'), '.2f')} s, WASM "
+                   f"{_f(w.get('first_frame_cpu_s'), '.2f')} s; "
                    f"`decode()` in a worker_threads Worker: "
                    f"{_f(w.get('decode_worker_s'), '.2f')} s (first chunk "
                    f"{_f(w.get('decode_worker_first_chunk_s'), '.2f')} s); module load "
