@@ -82,7 +82,7 @@ web:
 
 # The web package's tests (web/, issue 22): the conformance corpus written from the Python
 # decoder's output (web/build/corpus, remade when its inputs change), then node's test
-# runner on web/test/ (the WASM build of `make web` first, when web/dist has none).
+# runner on web/test/*.test.js (the WASM build of `make web` first, when web/dist has none).
 .PHONY: web-test
 WEB_CORPUS_INPUTS := web/tools/make_corpus.py tests/golden/cases.py tests/test_malformed.py \
   $(wildcard tests/fixtures/*.smsh tests/fuzz/*/*.smsh) $(shell find src -name '*.py')
@@ -91,7 +91,7 @@ web/build/corpus/manifest.json: $(WEB_CORPUS_INPUTS) | $(STAMP)
 web/dist/smsh.wasm:
 	$(MAKE) web
 web-test: web/dist/smsh.wasm web/build/corpus/manifest.json
-	node --test --test-timeout=600000 web/test/
+	node --test --test-timeout=600000 web/test/*.test.js
 
 clean:
 	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache native/build native/build-asan native/build-fuzz native/build-wasm web/dist
