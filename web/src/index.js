@@ -78,7 +78,8 @@ function abortError(signal) {
  * `onProgress` is called once per decode call (the frames of one cluster, or
  * `chunkFrames` of them), as soon as they are decoded, so that playback can start before
  * the whole clip is: `positions` there is a view of the result's `positions` (those
- * frames). Clusters come in the order of their first frame; a cluster whose frames are
+ * frames). The first call holds `firstChunkFrames` frames (default 1: the first frame as
+ * soon as the first cluster's basis is built; 0: a whole run like the others). Clusters come in the order of their first frame; a cluster whose frames are
  * not contiguous has all its runs decoded together (its basis is built once).
  *
  * Where: `worker: true` (default) decodes in a module Web Worker (`worker.js`) where
@@ -97,13 +98,13 @@ function abortError(signal) {
  */
 export async function decode(bytes, options = {}) {
   const { frames, limits, onProgress, worker = true, wasmURL, wasmBinary, signal,
-    chunkFrames = 0 } = options ?? {};
+    chunkFrames = 0, firstChunkFrames = 1 } = options ?? {};
   const data = asBytes(bytes);
   if (onProgress !== undefined && typeof onProgress !== 'function') {
     throw SmshError.of(Status.INVALID_ARGUMENT, 'onProgress must be a function');
   }
   if (signal?.aborted) throw abortError(signal);
-  const req = { frames, limits, chunkFrames };
+  const req = { frames, limits, chunkFrames, firstChunkFrames };
   if (worker && (typeof Worker === 'function' || IS_NODE)) {
     return decodeInWorker(data, req, { onProgress, wasmURL, wasmBinary, signal });
   }
@@ -162,7 +163,8 @@ async function startWorker() {
 
 /**
  * @param {Uint8Array} data
- * @param {{frames?: [number, number], limits?: object, chunkFrames?: number}} req
+ * @param {{frames?: [number, number], limits?: object, chunkFrames?: number,
+ *   firstChunkFrames?: number}} req
  * @param {{onProgress?: Function, wasmURL?: string|URL, wasmBinary?: ArrayBuffer|ArrayBufferView,
  *   signal?: AbortSignal}} opts
  */

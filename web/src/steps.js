@@ -34,14 +34,18 @@ export function resolveFrames(frames, total) {
  * The decode calls for frames `first .. first + count - 1`: the runs of consecutive frames
  * of one cluster, the runs of a cluster together (each cluster's basis built once), the
  * clusters in the order of their first frame in the range; a run longer than
- * `chunkFrames` (> 0) split into pieces of that many frames.
+ * `chunkFrames` (> 0) split into pieces of that many frames; the very first piece at most
+ * `firstChunkFrames` (> 0) frames, so that a player gets its first frame as soon as the
+ * first cluster's basis is built (the rest of that run follows in the next call, on the
+ * same cluster state: no extra cost).
  * @param {{frameCluster(f: number): number}} stream
  * @param {number} first
  * @param {number} count
  * @param {number} [chunkFrames] 0 or omitted: one piece per run
+ * @param {number} [firstChunkFrames] 0 or omitted: the first piece like the others
  * @returns {{first: number, count: number, cluster: number}[]}
  */
-export function planChunks(stream, first, count, chunkFrames = 0) {
+export function planChunks(stream, first, count, chunkFrames = 0, firstChunkFrames = 0) {
   /** @type {Map<number, {first: number, count: number, cluster: number}[]>} */
   const byCluster = new Map();
   let start = first;
@@ -65,6 +69,12 @@ export function planChunks(stream, first, count, chunkFrames = 0) {
       }
     }
   }
+  const lead = Number.isInteger(firstChunkFrames) && firstChunkFrames > 0 ? firstChunkFrames : 0;
+  if (lead && out.length && out[0].count > lead) {
+    const head = out[0];
+    out.splice(0, 1, { first: head.first, count: lead, cluster: head.cluster },
+      { first: head.first + lead, count: head.count - lead, cluster: head.cluster });
+  }
   return out;
 }
 
@@ -74,10 +84,11 @@ export function planChunks(stream, first, count, chunkFrames = 0) {
  * closed when the sequence ends or is abandoned (`return()`).
  * @param {any} module
  * @param {ArrayBuffer|ArrayBufferView} bytes
- * @param {{frames?: [number, number], limits?: object, chunkFrames?: number}} options
+ * @param {{frames?: [number, number], limits?: object, chunkFrames?: number,
+ *   firstChunkFrames?: number}} options
  * @returns {Generator<import('../types/index.js').DecodeMessage, void, void>}
  */
-export function* decodeSteps(module, bytes, { frames, limits, chunkFrames } = {}) {
+export function* decodeSteps(module, bytes, { frames, limits, chunkFrames, firstChunkFrames = 1 } = {}) {
   // The whole clip: opened without limits (reading the sections that describe the stream
   // is cheap: bounded by its bytes), then refused before anything expensive when a full
   // decode is beyond them, as spectramesh.decode does (the same message, figures
@@ -101,7 +112,7 @@ export function* decodeSteps(module, bytes, { frames, limits, chunkFrames } = {}
       times: times ? times.slice(first, first + count) : null,
       name: s.name,
     };
-    for (const c of planChunks(s, first, count, chunkFrames)) {
+    for (const c of planChunks(s, first, count, chunkFrames, firstChunkFrames)) {
       yield { type: 'chunk', first: c.first, count: c.count, positions: s.decodeFrames(c.first, c.count) };
     }
   } finally {

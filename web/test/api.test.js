@@ -74,14 +74,23 @@ test('progress: the first cluster reaches onProgress before the rest is decoded'
   }
 });
 
-test('chunkFrames splits a cluster\'s frames into smaller decode calls', opt, async () => {
+test('chunkFrames and firstChunkFrames split a cluster\'s frames into smaller decode calls', opt, async () => {
   const data = fixture('v1_1_auto'); // one cluster of 10 frames
   const whole = await api.decode(data, { worker: false });
   for (const worker of [false, true]) {
     const counts = [];
     const r = await api.decode(data, { worker, chunkFrames: 3, onProgress: (p) => counts.push([p.first, p.count]) });
-    assert.deepEqual(counts, [[0, 3], [3, 3], [6, 3], [9, 1]]);
+    assert.deepEqual(counts, [[0, 1], [1, 2], [3, 3], [6, 3], [9, 1]]);
     assert.deepEqual(r.positions, whole.positions);
+    counts.length = 0;
+    await api.decode(data, { worker, chunkFrames: 4, firstChunkFrames: 0, onProgress: (p) => counts.push([p.first, p.count]) });
+    assert.deepEqual(counts, [[0, 4], [4, 4], [8, 2]]);
+    counts.length = 0;
+    await api.decode(data, { worker, onProgress: (p) => counts.push([p.first, p.count]) });
+    assert.deepEqual(counts, [[0, 1], [1, 9]], 'by default the first frame alone, then its run');
+    counts.length = 0;
+    await api.decode(data, { worker, firstChunkFrames: 0, onProgress: (p) => counts.push([p.first, p.count]) });
+    assert.deepEqual(counts, [[0, 10]], 'cluster by cluster');
   }
 });
 

@@ -36,6 +36,9 @@ export interface DecodeOptions {
   signal?: AbortSignal;
   /** At most this many frames per decode call (0, default: a cluster's run whole). */
   chunkFrames?: number;
+  /** Frames of the first decode call (default 1: the first frame as soon as the first
+   * cluster's basis is built; 0: like the other calls). */
+  firstChunkFrames?: number;
 }
 
 export interface DecodeResult {
