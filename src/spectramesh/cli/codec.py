@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from .. import io
-from ..codec.defaults import DEFAULT_TARGET_KG
+from ..codec.defaults import DEFAULT_MAX_KG, DEFAULT_TARGET_KG
 from ..errors import UsageError
 from ..io import FILE_SUFFIXES, animation_stem
 from ..runtime.files import atomic_path, write_bytes
@@ -33,6 +33,7 @@ from .base import (
     read_options,
     refuse_existing,
     run_each,
+    say,
     timed,
     write_animation,
     write_output_bytes,
@@ -83,8 +84,16 @@ def register(sub) -> None:
     t.add_argument("--target-bpvf", type=float, metavar="Y",
                    help="the largest size, in bits per vertex per frame (whole file): the "
                    "best quality that fits")
+    t.add_argument("--target-lr-rel", type=float, metavar="Z",
+                   help="the largest relative local-rigidity error LR_rel, in %%: the "
+                   "1-ring LR over the original's own edge energy (scale-free); the "
+                   "smallest stream that reaches it with KG within --max-kg")
+    t.add_argument("--max-kg", type=float, metavar="X",
+                   help="with --target-lr-rel or --target-lr: the largest KG error, in "
+                   f"%%, the stream may have (default {DEFAULT_MAX_KG})")
     t.add_argument("--target-lr", type=float, metavar="Z",
-                   help="the largest local-rigidity error LR (1-ring)")
+                   help="deprecated: the largest LR in absolute units (length squared: "
+                   "depends on the mesh's scale); use --target-lr-rel")
     g = s.add_argument_group(
         "codec parameters (fixed settings: without a target and without --tool they give "
         "format 1.0's predictive coder)")
@@ -191,7 +200,8 @@ def _encode_params(args) -> dict:
     if args.any_face_order:
         params["any_face_order"] = True
     for name in ("clusters", "bases", "keyframe_bits", "coef_step", "step_tilt", "rank",
-                 "pca_step", "target_kg", "target_bpvf", "target_lr"):
+                 "pca_step", "target_kg", "target_bpvf", "target_lr", "target_lr_rel",
+                 "max_kg"):
         v = getattr(args, name)
         if v is not None:
             params[name] = v
@@ -211,6 +221,9 @@ def _cmd_encode(args) -> int:
     from ..codec import EncodeParams  # defers the codec (numpy/scipy): start-up
 
     EncodeParams(**params).check()  # a bad setting is one usage error, not one per input
+    if args.target_lr is not None:
+        say(args, "spectramesh encode: --target-lr (absolute LR, units of length squared) "
+            "is deprecated; --target-lr-rel takes the scale-free LR_rel in %")
     quality = args.quality if args.quality is not None else args.json
 
     if args.scheduler:

@@ -43,9 +43,14 @@ def plan_text(stats: dict) -> str:
     if target:
         (kind, value), = target.items()
         reached = stats.get("reached", {}).get(kind)
-        unit = " %" if kind == "kg" else ""
+        unit = " %" if kind in ("kg", "lr_rel") else ""
         verdict = "" if stats.get("target_met", True) else " (missed)"
-        what += f", target {kind} {value:g}{unit}: reached {reached:.3g}{unit}{verdict}"
+        what += f", target {kind} {value:g}{unit}: reached {reached:.3g}{unit}"
+        kg = stats.get("reached", {}).get("kg")
+        if kind in ("lr", "lr_rel") and kg is not None:  # the joint objective's bound
+            bound = stats.get("max_kg")
+            what += f" at KG {kg:.3g} %" + (f" (max {bound:g} %)" if bound is not None else "")
+        what += verdict
     return what
 
 
@@ -56,7 +61,8 @@ def chosen_params(params: dict, stats: dict) -> dict:
     settings = asdict(EncodeParams(**params))
     chosen = {k: settings[k] for k in ("clusters", "bases", "keyframe", "keyframe_bits",
                                        "coef_step", "step_tilt", "tool", "rank", "pca_step",
-                                       "target_kg", "target_bpvf", "target_lr", "ghost")}
+                                       "target_kg", "target_bpvf", "target_lr",
+                                       "target_lr_rel", "max_kg", "ghost")}
     chosen.update({k: v for k, v in stats.items() if k not in ("encode_s", "bytes")})
     return chosen
 

@@ -8,6 +8,7 @@ encoder; :mod:`~spectramesh.codec.decoder`)."""
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Iterator
 
 import numpy as np
@@ -78,7 +79,8 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
         the same whatever the count.
     **params
         Fields of :class:`~spectramesh.codec.params.EncodeParams`: a target
-        (``target_kg``, ``target_bpvf``, ``target_lr``), or fixed settings (``clusters``,
+        (``target_kg``, ``target_bpvf``, ``target_lr_rel`` with its ``max_kg``; the
+        deprecated absolute ``target_lr``), or fixed settings (``clusters``,
         ``bases``, ``coef_step``, ``tool``, ``rank``, ``pca_step``, ...), and ``ghost``
         (the multi-resolution scheme; automatic on big meshes).
 
@@ -91,6 +93,10 @@ def encode(animation: Animation, *, progress: bool = False, stats: dict | None =
     t_start = time.perf_counter()
     p = EncodeParams(**params)
     p.check()
+    if p.target_lr is not None:
+        warnings.warn("target_lr is in absolute LR units (length squared: they depend on "
+                      "the mesh's scale) and is deprecated; use target_lr_rel (LR_rel, %)",
+                      DeprecationWarning, stacklevel=2)
     if isinstance(animation, Animation):
         n_ghost = ghost_target(p.ghost, animation.n_vertices)
         if n_ghost:  # big meshes: the multi-resolution scheme (codec/ghost/)

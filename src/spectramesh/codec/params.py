@@ -99,11 +99,12 @@ class EncodeParams:
     """What the encoder may be asked for; every field has a default that works.
 
     Without a target and without fixed parameters, the encoder aims at
-    :data:`DEFAULT_TARGET_KG`. With a target (``target_kg``, ``target_bpvf`` or
-    ``target_lr``), rate control chooses the tool, clusters, bases, rank, steps and the
-    key-frame precision itself; the fixed parameters given alongside constrain it.
-    Fixed parameters alone (``clusters``, ``bases``, ``coef_step``, ...) without a
-    ``tool`` give the format 1.0 coder (PREDICTIVE) with exactly those settings.
+    :data:`DEFAULT_TARGET_KG`. With a target (``target_kg``, ``target_bpvf``,
+    ``target_lr_rel`` or the deprecated ``target_lr``), rate control chooses the tool,
+    clusters, bases, rank, steps and the key-frame precision itself; the fixed
+    parameters given alongside constrain it. Fixed parameters alone (``clusters``,
+    ``bases``, ``coef_step``, ...) without a ``tool`` give the format 1.0 coder
+    (PREDICTIVE) with exactly those settings.
 
     Parameters
     ----------
@@ -143,9 +144,18 @@ class EncodeParams:
     align : bool or None
         Remove each frame's rigid motion first (None: yes, unless rate control finds it
         does not pay).
-    target_kg, target_bpvf, target_lr : float or None
+    target_kg, target_bpvf, target_lr_rel : float or None
         Rate-control targets: the largest KG error (%), the largest size (bits per vertex
-        per frame, whole file) or the largest local-rigidity error LR (1-ring).
+        per frame, whole file) or the largest relative local-rigidity error LR_rel (%:
+        the 1-ring LR divided by the original's own edge energy,
+        :func:`spectramesh.metrics.lr_rel`; unchanged when the mesh is scaled).
+    target_lr : float or None
+        Deprecated: the largest LR in absolute units (length squared, so it depends on
+        the mesh's scale); ``target_lr_rel`` is the scale-free form.
+    max_kg : float or None
+        With an LR target only: the largest KG error (%) the stream may have, whatever
+        the LR (None: :data:`~spectramesh.codec.defaults.DEFAULT_MAX_KG`). Where the
+        bound binds, the stream is the smallest within it (its LR below the target).
     ghost : int, bool or None
         The multi-resolution scheme (:mod:`spectramesh.codec.ghost`): code a decimated
         "ghost" of about this many vertices and restore the full mesh's detail from
@@ -178,6 +188,8 @@ class EncodeParams:
     target_kg: float | None = None
     target_bpvf: float | None = None
     target_lr: float | None = None
+    target_lr_rel: float | None = None
+    max_kg: float | None = None
     ghost: int | bool | None = None
     any_face_order: bool = False
 
@@ -185,7 +197,8 @@ class EncodeParams:
     def targets(self) -> dict:
         """The rate-control targets that are set, ``{"kg": X, ...}``."""
         return {k: float(v) for k, v in (("kg", self.target_kg), ("bpvf", self.target_bpvf),
-                                          ("lr", self.target_lr)) if v is not None}
+                                          ("lr", self.target_lr),
+                                          ("lr_rel", self.target_lr_rel)) if v is not None}
 
     @property
     def fixed(self) -> bool:
@@ -233,6 +246,13 @@ class EncodeParams:
             raise UsageError(f"ghost must be a vertex count or True/False, got {self.ghost!r}")
         if self.ghost is not None and not isinstance(self.ghost, bool) and int(self.ghost) < 0:
             raise UsageError(f"ghost must be >= 0, got {self.ghost}")
+        if self.max_kg is not None:
+            v = float(self.max_kg)
+            if not (np.isfinite(v) and v > 0):
+                raise UsageError(f"max_kg must be a positive number, got {self.max_kg}")
+            if not {"lr", "lr_rel"} & set(self.targets):
+                raise UsageError("max_kg bounds the KG error of an LR target "
+                                 "(target_lr_rel or target_lr); give one")
         if len(self.targets) > 1:
             raise UsageError(f"give one target, not {len(self.targets)} "
                              f"({', '.join('target_' + k for k in self.targets)})")

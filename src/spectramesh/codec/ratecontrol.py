@@ -1,7 +1,11 @@
 """Rate control: the plan that gives the smallest stream at the quality asked for.
 
 A target is one of: the largest Karni-Gotsman error (``kg``, %), the largest size
-(``bpvf``, whole file) or the largest local-rigidity error (``lr``). The encoder has two
+(``bpvf``, whole file) or the largest local-rigidity error (``lr_rel``, %: LR over the
+original's own edge energy, scale-free; ``lr``: the deprecated absolute form). An LR
+target is a joint KG + LR objective: the stream must also keep KG within ``max_kg``
+(:data:`~spectramesh.codec.defaults.DEFAULT_MAX_KG`), and of two streams of about the
+same size the one of lower LR wins. The encoder has two
 families of tools (:class:`~spectramesh.codec.params.ClusterTool`):
 
 - the vertex-domain trajectory PCA: no basis and no key-frame; a closed-loop evaluation
@@ -20,7 +24,10 @@ The rank follows the step (:func:`~spectramesh.codec.coders.rank_for_step`: comp
 below the quantisation noise do not pay), scaled by a factor the search also tries.
 Candidates that cannot reach the target (a spectral basis whose transfer error floor is
 above it) are dropped as soon as that shows. Of the candidates that reach the target
-the smallest stream wins (for a size target: the smallest error).
+the smallest stream wins. For a size target the smallest KG wins, measured on every
+frame: the spectral evaluations estimate KG on a subset of frames, so the few best
+points are evaluated in full before the choice, and no point the search evaluated is
+both smaller and of lower KG than the one returned (see :func:`_size_choice`).
 
 The measured qualities are computed exactly as the decoder will produce the frames
 (aligned space; a rigid motion changes neither KG nor LR).
@@ -39,7 +46,7 @@ from ..cluster import kmedoids
 from ..coding.coefficients import encode_cluster_coefficients
 from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
 from ..errors import InputError
-from ..metrics import lr_error, lr_per_frame
+from ..metrics import lr_error, lr_per_frame, lr_reference
 from ..runtime.parallel import run_tasks
 from ..transfer import DeformationTransfer
 from .coders import (
@@ -51,7 +58,7 @@ from .coders import (
     vertex_info,
 )
 from .components import band_steps
-from .defaults import DEFAULT_TARGET_KG
+from .defaults import DEFAULT_MAX_KG, DEFAULT_TARGET_KG
 from .params import (
     TOOL_NAMES,
     ClusterInfo,
@@ -83,12 +90,18 @@ class Point:
     build: object = None  # () -> (stream bytes, plan, kg, lr) from a full evaluation
     ranks: tuple = ()  # the rank of each cluster
     cand: object = None  # the candidate that evaluated it
+    #: an LR target's KG bound as LR per KG (target LR / max KG; 0: no bound)
+    kg_weight: float = 0.0
+    #: whether kg (and lr) were measured on every frame (else a subset estimate)
+    exact: bool = True
 
     def metric(self, kind: str, fv: int) -> float:
         if kind == "kg":
             return self.kg
         if kind == "lr":
-            return float(self.lr)
+            # the joint objective: LR, or the KG bound scaled to the LR target where it
+            # binds (the point meets both exactly when this meets the LR target)
+            return max(float(self.lr), self.kg * self.kg_weight)
         return 8.0 * self.bytes / fv
 
 
@@ -114,6 +127,8 @@ class _Candidate:
     """A structure whose step rate control searches; subclasses evaluate one step."""
 
     name = ""
+    #: an LR target's KG bound, as :attr:`Point.kg_weight` (set by :func:`choose_plan`)
+    kg_weight = 0.0
 
     def __init__(self, prep: Prepared, p: EncodeParams, need_lr: bool):
         self.prep, self.p, self.need_lr = prep, p, need_lr
@@ -182,7 +197,8 @@ class VertexCandidate(_Candidate):
         kg, lr = self.quality(self.Y, Y_hat)
         plan = self.plan(step, r)
         return Point(step, factor, self.overhead + len(blk.data), kg, lr,
-                     build=lambda: (self._stream(plan, blk.data), plan, kg, lr), ranks=(r,))
+                     build=lambda: (self._stream(plan, blk.data), plan, kg, lr), ranks=(r,),
+                     kg_weight=self.kg_weight)
 
 
 #: Basis size of the spectral tool under rate control (at most a third of the vertices):
@@ -353,7 +369,9 @@ class SpectralCandidate(_Candidate):
         else:
             def build():
                 return self.evaluate(step, factor, ranks_t, full=True).build()
-        return Point(step, factor, size, kg, lr, build=build, ranks=ranks_t, cand=self)
+        exact = full or all(st["coded"].size <= SUBSET_FRAMES for st in self.states)
+        return Point(step, factor, size, kg, lr, build=build, ranks=ranks_t, cand=self,
+                     kg_weight=self.kg_weight, exact=exact)
 
 
 def _aim(kind: str, target: float) -> float:
@@ -370,13 +388,20 @@ def _in_window(kind: str, m: float, target: float) -> bool:
     return target * lo <= m <= target * hi
 
 
+#: An LR target's streams whose sizes differ by at most this fraction count as of equal
+#: size: of two such, the lower LR wins (the joint objective's second criterion).
+EQUAL_SIZE = 0.01
+
+
 def _better(kind: str, a: Point, b: Point | None, fv: int) -> bool:
-    """Whether feasible point ``a`` beats ``b``: fewer bytes (quality targets) or a
-    smaller error (size target)."""
+    """Whether feasible point ``a`` beats ``b``: fewer bytes (quality targets; for an LR
+    target, at about equal size, a lower LR) or a smaller error (size target)."""
     if b is None:
         return True
     if kind == "bpvf":
         return a.kg < b.kg
+    if kind == "lr" and abs(a.bytes - b.bytes) <= EQUAL_SIZE * min(a.bytes, b.bytes):
+        return float(a.lr) < float(b.lr)
     return a.bytes < b.bytes
 
 
@@ -542,6 +567,18 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         raise InputError("rate control chooses among the trajectory tools; the predictive "
                          "tool takes fixed parameters (clusters, bases, coef_step)")
     fv = prep.n_frames * prep.n_vertices
+    asked_kind, asked = kind, target
+    kg_weight, ref, max_kg = 0.0, 1.0, None
+    if kind in ("lr", "lr_rel"):
+        # LR_rel = 100 LR / (the original's mean edge energy): the search runs in LR
+        # units, the joint objective's KG bound scaled to them (Point.metric)
+        ref = float(lr_reference(prep.X, prep.F).mean())
+        if not ref > 0.0:
+            raise InputError("an LR target needs edges of non-zero length")
+        if kind == "lr_rel":
+            kind, target = "lr", target / 100.0 * ref
+        max_kg = float(p.max_kg) if p.max_kg is not None else DEFAULT_MAX_KG
+        kg_weight = target / max_kg
     need_lr = kind == "lr"
     outcomes: list[Outcome] = []
     state = {"best": None, "closest": None}
@@ -577,6 +614,8 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         lay = pca_layout(p.layout, ClusterTool.VERTEX_PCA)
         aligns = [bool(p.align)] if p.align is not None else [True, False]
         cands = [VertexCandidate(prep, p, need_lr, al, lay) for al in aligns]
+        for c in cands:
+            c.kg_weight = kg_weight
         if len(cands) > 1:
             q0 = cands[0].start_step(kind, target)
             probes = [c.evaluate(q0, RANK_RULE_FACTOR) for c in cands]
@@ -612,6 +651,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                                          lay, workers=workers)
             except InputError:
                 continue
+            cand.kg_weight = kg_weight
             pt = run(cand, start)
             last = i + 1 == len(Js)
             floor_near = pt is None
@@ -651,26 +691,35 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 hint += ("; --any-face-order (any_face_order=True) codes the faces in "
                          "fewer bits, the vertex order still exact")
         # (stack: this function, encode_single, codec.encode, then the caller of encode)
-        warnings.warn(f"no plan reaches {kind} <= {target:g}; the closest reached "
-                      f"{closest.metric(kind, fv):.4g}{hint}", stacklevel=4)
+        if kind == "lr":
+            lr_c = float(closest.lr) * (100.0 / ref if asked_kind == "lr_rel" else 1.0)
+            warnings.warn(f"no plan reaches {asked_kind} <= {asked:g} with KG <= "
+                          f"{max_kg:g} %; the closest reached {asked_kind} {lr_c:.4g} at "
+                          f"KG {float(closest.kg):.3g} %", stacklevel=4)
+        else:
+            warnings.warn(f"no plan reaches {kind} <= {target:g}; the closest reached "
+                          f"{closest.metric(kind, fv):.4g}{hint}", stacklevel=4)
         best = closest
     data, plan, kg, lr = best.build()
     if not missed and kind != "bpvf" and isinstance(best.cand, SpectralCandidate):
         # the search estimated the error on a subset of frames: if the full stream is
         # over the target, step down along the local slope (at most twice)
         for _ in range(2):
-            m = kg if kind == "kg" else lr
+            m = kg if kind == "kg" else max(lr, kg * kg_weight)
             if m <= target:
                 break
             f = (_aim(kind, target) / m) ** (1.0 / _SLOPE[kind])
             pt2 = best.cand.evaluate(best.step * f, best.factor, best.ranks, full=True)
             data, plan, kg, lr = pt2.build()
             best = pt2
+    reached = {"kg": kg, "bpvf": 8.0 * len(data) / fv}
+    if lr is not None:
+        reached.update(lr=lr, lr_rel=100.0 * lr / ref)
     report = {
-        "target": {kind: target},
+        "target": {asked_kind: asked},
         "target_met": not missed,
-        "reached": {"kg": kg, "bpvf": 8.0 * len(data) / fv,
-                    **({"lr": lr} if lr is not None else {})},
+        "reached": reached,
+        **({"max_kg": max_kg} if max_kg is not None else {}),
         "rate_control": {"candidates": [
             {"name": o.name, "evals": o.evals, "seconds": round(o.seconds, 3),
              "bytes": None if o.point is None else o.point.bytes,

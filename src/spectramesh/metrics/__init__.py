@@ -2,8 +2,8 @@
 
 * :func:`kg_error`, :func:`kg_per_frame` — Karni–Gotsman error (Chen et al. eq. 9), percent.
 * :func:`lr_error`, :func:`lr_rel`, :func:`lr_errors` (both, one pass), :func:`lr_energy`,
-  :func:`lr_energy_and_reference`, :func:`lr_per_frame`, :func:`lr_per_vertex` —
-  local-rigidity (ARAP) error (eq. 10–11).
+  :func:`lr_energy_and_reference`, :func:`lr_per_frame`, :func:`lr_per_vertex`,
+  :func:`lr_reference` — local-rigidity (ARAP) error (eq. 10–11).
 * :func:`sted`, :func:`sted_parts`, :func:`sted_per_frame`, :func:`sted_frames` — Váša &
   Skala's spatio-temporal edge difference.
 * :func:`per_frame_error`, :func:`per_vertex_error`, :func:`rms_bbox`, :func:`max_bbox`,
@@ -22,6 +22,7 @@ from .lr import (
     lr_errors,
     lr_per_frame,
     lr_per_vertex,
+    lr_reference,
     lr_rel,
 )
 from .pointwise import bbox_diagonal, bpvf, max_bbox, per_frame_error, per_vertex_error, rms_bbox
@@ -40,6 +41,7 @@ __all__ = [
     "lr_errors",
     "lr_per_frame",
     "lr_per_vertex",
+    "lr_reference",
     "lr_rel",
     "max_bbox",
     "per_frame_error",

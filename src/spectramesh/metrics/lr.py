@@ -172,6 +172,34 @@ def lr_energy_and_reference(A, B, faces=None, neighbours="ring1"):
     return _lr_arrays(A, B, faces, neighbours)
 
 
+def lr_reference(A, faces=None, neighbours="ring1") -> np.ndarray:
+    """Return ``(F,) float64``: each frame's own edge energy ``sum_i sum_{j in N_i} w_ij
+    |v_i - v_j|^2``, the denominator of :func:`lr_rel` (``lr_rel = 100 * lr_error /
+    lr_reference(A).mean()``), without the rotations (a fraction of an LR pass).
+
+    It scales with the square of the mesh size, as :func:`lr_error` does: rate control
+    turns a scale-free LR_rel target into an LR one with it. Parameters are those of
+    :func:`lr_energy` (only the original is needed).
+    """
+    if _neighbour_spec(neighbours) is not None:
+        return _lr_arrays(A, A, faces, neighbours)[1]
+    Xa, _ = pair_of(A, A)
+    nf, n = Xa.shape[:2]
+    F = faces_of(A, A, faces, n)
+    edges = unique_edges(F)
+    w, _ = _edge_weights(edges, n)
+    out = np.zeros(nf)
+    if edges.shape[0] == 0:
+        return out
+    step = max(1, _BLOCK_EDGE_FRAMES // max(edges.shape[0], 1))
+    for f0 in range(0, nf, step):
+        e = Xa[f0:f0 + step, edges[:, 0]] - Xa[f0:f0 + step, edges[:, 1]]
+        we = e * w[None, :, None]
+        # (the expression of _arap_block's denominator, so that the two agree exactly)
+        out[f0:f0 + step] = 2.0 * np.einsum("fdi,fdi->df", we, e).sum(axis=0)
+    return out
+
+
 def lr_error(A, B, faces=None, neighbours="ring1") -> float:
     """Return the LR error, eq. (11): the ARAP energy of eq. (10) averaged over frames.
 

@@ -33,7 +33,7 @@ from ...coding.keyframes import dequantize, quantization_grid
 from ...errors import UsageError
 from ...geometry.rigid import align_frames, rigid_alignment
 from ...geometry.simplify import qem_decimation
-from ...metrics import lr_error
+from ...metrics import lr_error, lr_reference
 from ...runtime.parallel import Background, run_in_background
 from ..components import code_keyframes
 from ..decoder import decode
@@ -288,6 +288,13 @@ def _encode_ghost(animation: Animation, n_ghost: int, jobs: list, *,
     kind = target = None
     if targets or not (p.fixed or p.tool != "auto"):
         (kind, target), = (targets or {"kg": DEFAULT_TARGET_KG}).items()
+    asked_kind, asked, lr_ref = kind, target, None
+    if kind in ("lr", "lr_rel"):
+        # an LR_rel target in the full mesh's LR units (its mean edge energy); the inner
+        # stream gets an absolute LR target on the ghost
+        lr_ref = float(lr_reference(X, F).mean())
+        if kind == "lr_rel":
+            kind, target = "lr", target / 100.0 * lr_ref
     denom = _kg_denominator(X)
     if p.keyframe_bits is not None:
         bits = int(p.keyframe_bits)
@@ -337,7 +344,7 @@ def _encode_ghost(animation: Animation, n_ghost: int, jobs: list, *,
     lr_floor = 0.0
     if kind == "lr":
         lr_floor = float(lr_error(X, rec.frames(G), F))
-    for k in ("target_kg", "target_bpvf", "target_lr"):
+    for k in ("target_kg", "target_bpvf", "target_lr", "target_lr_rel"):
         inner_params.pop(k, None)
     if kind is not None:
         inner_params.update(inner_target(1.0))
@@ -375,6 +382,8 @@ def _encode_ghost(animation: Animation, n_ghost: int, jobs: list, *,
         reached = {"kg": kg, "bpvf": 8.0 * len(data) / fv_full}
         if lr is not None:
             reached["lr"] = lr
+            if lr_ref:
+                reached["lr_rel"] = 100.0 * lr / lr_ref
         attempts.append((data, inner_stats, reached,
                          {"inner_target": {k: v for k, v in inner_params.items()
                                            if k.startswith("target_")},
@@ -401,7 +410,7 @@ def _encode_ghost(animation: Animation, n_ghost: int, jobs: list, *,
         stats.update({k: v for k, v in inner_stats.items()
                       if k not in ("encode_s", "bytes", "reached", "target_met")})
         if kind is not None:
-            stats.update(target={kind: target}, target_met=reached[kind] <= target)
+            stats.update(target={asked_kind: asked}, target_met=reached[kind] <= target)
         stats.update(reached=reached, bytes=len(data), encode_s=time.perf_counter() - t0)
         stats["ghost"] = {
             "vertices": int(kept.size), "of": int(n), "faces": int(Fg.shape[0]),
