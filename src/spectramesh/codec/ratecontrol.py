@@ -223,7 +223,8 @@ class SpectralCandidate(_Candidate):
         self.align, self.layout, self.bits = align, layout, int(keyframe_bits)
         self.motion_bytes, _, _, self.Y = prep.motion(p, align)
         Y, F = self.Y, prep.F
-        self.clustering = kmedoids(Y, max(1, int(clusters)))
+        self.clusters_asked = max(1, int(clusters))
+        self.clustering = kmedoids(Y, self.clusters_asked)
         J = len(self.clustering.medoids)
         self.bases = int(bases)
         self.name = f"spectral J={J} K={bases} bits={self.bits} {layout.name.lower()}"
@@ -552,6 +553,55 @@ def _at_target(pt: Point, kind: str, target: float, fv: int) -> float:
     return pt.bytes * (m / target) ** (-_SLOPE["bpvf"] / _SLOPE[kind])
 
 
+#: A candidate is near its floor when a three times finer step leaves at least this share
+#: of its error: more clusters may then pay, and for a size target finer key-frames.
+FLOOR_RATIO = 0.65
+#: Finer key-frame grids a size target tries when its spectral plan sits on its floor.
+KEYFRAME_RETRIES = 2
+#: Most full evaluations (the transfer on every frame) of a size target's final choice.
+SIZE_CHOICE_EVALS = 16
+
+
+def _size_choice(points: list[Point], target: float, fv: int) -> tuple[Point | None, int]:
+    """The lowest-KG point of ``points`` that fits in ``target`` bpvf, KG measured on
+    every frame; and the full evaluations that took.
+
+    A spectral evaluation estimates KG on a subset of frames (bytes are exact), so the
+    estimates of two points on a floor can rank them wrongly: a stream bigger *and*
+    worse than one the search saw could win (issue 23). Every point whose KG (exact, or
+    estimated where not yet measured) is below the best exact one so far is evaluated
+    in full, lowest first, until none is left (at most :data:`SIZE_CHOICE_EVALS`);
+    of equal KG the smaller stream wins. The returned point is thus never beaten on
+    both axes (fewer bytes and a lower KG) by a point the search evaluated. Each point
+    measured in full is replaced in ``points`` by its full evaluation.
+    """
+    def fits():
+        return [i for i, x in enumerate(points) if 8.0 * x.bytes / fv <= target]
+
+    def key(i):
+        return (points[i].kg, points[i].bytes)
+
+    if not fits():
+        return None, 0
+    evals = 0
+    best = None
+    while True:
+        pending = [i for i in fits() if best is None or key(i) < key(best)]
+        exact = [i for i in pending if points[i].exact]
+        if exact:
+            best = min(exact, key=key)
+            continue
+        if not pending or evals >= SIZE_CHOICE_EVALS:
+            break
+        i = min(pending, key=key)
+        x = points[i]
+        points[i] = x.cand.evaluate(x.step, x.factor, x.ranks, full=True)
+        evals += 1
+    if best is None:  # (only if every fitting point was an estimate past the budget)
+        best = min(fits(), key=key)
+    return points[best], evals
+
+
 def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 progress: bool = False):
     """Return ``(stream bytes, plan, report)`` for ``p``'s target (or the default one).
@@ -581,6 +631,8 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         kg_weight = target / max_kg
     need_lr = kind == "lr"
     outcomes: list[Outcome] = []
+    #: every point evaluated, with the candidate's name (a size target chooses among them)
+    points: list[tuple[str, Point]] = []
     state = {"best": None, "closest": None}
     bar = None
     if progress:
@@ -591,6 +643,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
     def run(cand, start=None) -> Point | None:
         t = time.perf_counter()
         pt, tried = land(cand, kind, target, fv, start=start)
+        points.extend((cand.name, x) for x in tried)
         for x in tried:
             c = state["closest"]
             gap = abs(np.log(x.metric(kind, fv) / target))
@@ -660,10 +713,11 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 # floor is near: more clusters may pay (else they cannot), and at the
                 # last rung format 1.0's predictive coder on the same bases may
                 finer = cand.evaluate(pt.step / 3.0, 1.0, pt.ranks)
+                points.append((cand.name, finer))
                 err = "kg" if kind == "bpvf" else kind
                 ratio = finer.metric(err, fv) / pt.metric(err, fv)
                 outcomes[-1].floor_ratio = round(float(ratio), 3)
-                floor_near = ratio >= 0.65
+                floor_near = ratio >= FLOOR_RATIO
             if J > 1 and (last or p.clusters is not None) and floor_near:
                 # it wins at the finest qualities of long, high-rank captures
                 pp = run(cand.predictive(), pt.step if pt is not None else start)
@@ -675,9 +729,41 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 start = pt.step
             elif i + 2 < len(Js) and kind != "bpvf" and state["floor"] > 2.5 * target:
                 skip.add(i + 1)  # far from the target: skip the middle rung
+        # A size target on the spectral floor: the key-frame grid chosen for the KG the
+        # vertex tool reached at that size is then what binds (horse_gallop at 1.2
+        # bpvf: 10 bits, KG 0.446 % where 11 bits give 0.400 % in 1.17 bpvf), and more
+        # bytes buy nothing. Finer grids on the same clusters, while they win.
+        top = state["best"]
+        for _ in range(KEYFRAME_RETRIES if kind == "bpvf" and p.keyframe_bits is None else 0):
+            c0 = top.cand if top is not None else None
+            if not isinstance(c0, SpectralCandidate) or c0.tool != ClusterTool.SPECTRAL_PCA:
+                break
+            finer = c0.evaluate(top.step / 3.0, 1.0, top.ranks)
+            points.append((c0.name, finer))
+            if finer.kg < FLOOR_RATIO * top.kg:
+                break  # not on a floor: a finer step still pays, the grid does not bind
+            nb = max(c0.bits + 1, _spectral_bits(top.step, prep, "kg", float(top.kg)))
+            if nb > 16:
+                break
+            try:
+                c2 = SpectralCandidate(prep, p, need_lr, c0.align, c0.clusters_asked, K, nb,
+                                       lay, workers=workers)
+            except InputError:
+                break
+            c2.kg_weight = kg_weight
+            run(c2, top.step)
+            if state["best"] is top:
+                break  # the finer grid did not win
+            top = state["best"]
     if bar is not None:
         bar.close()
     best, closest = state["best"], state["closest"]
+    full_evals = 0
+    if kind == "bpvf" and best is not None:
+        # the lowest KG that fits, measured on every frame, beaten by no point seen
+        pts = [x for _, x in points]
+        best, full_evals = _size_choice(pts, target, fv)
+        points = [(name, x) for (name, _), x in zip(points, pts, strict=True)]
     missed = best is None
     if missed:
         if closest is None:
@@ -725,6 +811,10 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
              "bytes": None if o.point is None else o.point.bytes,
              "kg": None if o.point is None else o.point.kg,
              "floor_ratio": o.floor_ratio} for o in outcomes],
+            # every point evaluated: KG on every frame where "full", else the estimate
+            "points": [{"candidate": name, "bytes": x.bytes, "kg": x.kg, "full": x.exact,
+                        **({"lr": x.lr} if x.lr is not None else {})} for name, x in points],
+            "full_evaluations": full_evals,
             "seconds": time.perf_counter() - t0},
         "clusters": plan.clusters,
         "bases": plan.bases,
