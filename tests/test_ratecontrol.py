@@ -11,6 +11,7 @@ import spectramesh
 from spectramesh import metrics
 from spectramesh.animation import Animation
 from spectramesh.codec import stream_info
+from spectramesh.codec.defaults import DEFAULT_MAX_KG
 from spectramesh.codec.params import EncodeParams
 from spectramesh.coding.keyframes import coding_order
 from spectramesh.coding.trajectory import (
@@ -61,6 +62,8 @@ def _encode_now(anim, **params):
     st = {}
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a missed target warns: fail on it here
+        # (the deprecated absolute LR target warns: _encode_lr checks that it does)
+        warnings.filterwarnings("always", "target_lr is in absolute", DeprecationWarning)
         data = spectramesh.encode(anim, stats=st, workers=1, **params)
     out = spectramesh.decode(data, workers=1)
     assert np.array_equal(out.faces, anim.faces)
@@ -97,13 +100,88 @@ def test_size_target_quality_matches_the_kg_target_at_that_size(walker):
         metrics.kg_error(walker.vertices, out.vertices), (st["plan"], st2["plan"])
 
 
+def test_size_target_near_the_spectral_floor_is_not_beaten(walker):
+    """Issue 23 item 5: near the spectral floor a size target returned a stream bigger
+    and worse than one the codec makes (here: KG 0.057 % in 1.72 bpvf where the KG
+    target's stream has 0.045 % in 1.82 bpvf: the key-frame grid, chosen for the KG of
+    the vertex tool at that size, was the floor). The size target now returns at least
+    that quality, and no point its search evaluated is smaller and of lower KG."""
+    data, out, st = _encode(walker, target_kg=0.05)
+    fv = walker.n_frames * walker.n_vertices
+    size, kg = 8.0 * len(data) / fv, metrics.kg_error(walker.vertices, out.vertices)
+    data2, out2, st2 = _encode(walker, target_bpvf=1.01 * size)
+    kg2 = metrics.kg_error(walker.vertices, out2.vertices)
+    assert 8.0 * len(data2) / fv <= 1.01 * size
+    assert kg2 <= kg, (kg2, kg, st2["plan"])
+    assert st2["reached"]["kg"] == pytest.approx(kg2, rel=1e-3)
+    points = st2["rate_control"]["points"]
+    assert points and any(x["full"] for x in points)
+    beaten = [x for x in points if x["bytes"] < len(data2) and x["kg"] < st2["reached"]["kg"]]
+    assert not beaten, beaten
+
+
+def _encode_lr(anim, **params):
+    """An LR-target encode: the deprecated absolute form warns, nothing else may."""
+    if "target_lr" in params:
+        with pytest.warns(DeprecationWarning, match="target_lr_rel"):
+            return _encode(anim, **params)
+    return _encode(anim, **params)
+
+
 def test_target_lr(walker):
     ref = metrics.lr_error(walker.vertices, _encode(walker, target_kg=1.0)[1].vertices,
                            walker.faces)
     target = 0.5 * ref
-    data, out, st = _encode(walker, target_lr=target)
+    _CACHE.pop((id(walker), (("target_lr", target),)), None)  # (the warning, each time)
+    data, out, st = _encode_lr(walker, target_lr=target)
     lr = metrics.lr_error(walker.vertices, out.vertices, walker.faces)
     assert 0.85 * target <= lr <= target * (1 + 1e-6), (lr, st["plan"])
+    assert st["target"] == {"lr": target} and st["max_kg"] == DEFAULT_MAX_KG
+
+
+@pytest.mark.parametrize("target", [0.05, 0.5])
+def test_target_lr_rel_lands_and_is_scale_free(walker, target):
+    """Issue 23 item 4: LR_rel (%) = LR over the original's own edge energy, so that a
+    target means the same on any mesh: scaling the mesh by 10 leaves the result's LR_rel
+    (and the plan) unchanged, where the absolute LR grows 100-fold."""
+    data, out, st = _encode_lr(walker, target_lr_rel=target)
+    lr, rel = metrics.lr_errors(walker.vertices, out.vertices, walker.faces)
+    assert 0.85 * target <= rel <= target * (1 + 1e-6), (rel, st["plan"])
+    assert st["reached"]["lr_rel"] == pytest.approx(rel, rel=1e-3)
+    assert st["target"] == {"lr_rel": target}
+    assert st["reached"]["kg"] <= DEFAULT_MAX_KG
+    big = Animation(10.0 * walker.vertices, walker.faces, fps=30.0, name="walker x10")
+    data10, out10, st10 = _encode_lr(big, target_lr_rel=target)
+    lr10, rel10 = metrics.lr_errors(big.vertices, out10.vertices, big.faces)
+    assert rel10 == pytest.approx(rel, rel=0.02), (st["plan"], st10["plan"])
+    assert lr10 == pytest.approx(100.0 * lr, rel=0.02)
+    assert st10["plan"]["tool"] == st["plan"]["tool"]
+    assert len(data10) == pytest.approx(len(data), rel=0.02)
+
+
+def test_lr_target_never_trades_kg_past_its_bound(walker):
+    """A loose LR target alone would take a KG far above what anyone would accept: the
+    bound (max_kg) binds, the stream is then the smallest within it (its LR below the
+    target)."""
+    loose = 20.0  # LR_rel %, a 'rigid but misplaced' stream
+    data, out, st = _encode_lr(walker, target_lr_rel=loose, max_kg=1.0)
+    kg = metrics.kg_error(walker.vertices, out.vertices)
+    rel = metrics.lr_rel(walker.vertices, out.vertices, walker.faces)
+    assert 0.85 <= kg <= 1.0, (kg, st["plan"])
+    assert rel <= loose
+    assert st["max_kg"] == 1.0 and st["target_met"]
+    # the bound is the KG target's quality: about the KG target's stream, not far bigger
+    kg_data = _encode(walker, target_kg=1.0)[0]
+    assert len(data) <= 1.1 * len(kg_data)
+
+
+def test_max_kg_needs_an_lr_target():
+    with pytest.raises(UsageError, match="max_kg"):
+        EncodeParams(target_kg=1.0, max_kg=2.0).check()
+    with pytest.raises(UsageError, match="max_kg"):
+        EncodeParams(target_lr_rel=1.0, max_kg=-1.0).check()
+    with pytest.raises(UsageError):
+        EncodeParams(target_lr_rel=1.0, target_lr=1.0).check()
 
 
 def test_finer_target_costs_more_and_default_aims_at_the_documented_quality(walker):

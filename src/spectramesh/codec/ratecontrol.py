@@ -618,15 +618,15 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                          "tool takes fixed parameters (clusters, bases, coef_step)")
     fv = prep.n_frames * prep.n_vertices
     asked_kind, asked = kind, target
-    kg_weight, ref, max_kg = 0.0, 1.0, None
+    kg_weight, lr_ref, max_kg = 0.0, 1.0, None
     if kind in ("lr", "lr_rel"):
         # LR_rel = 100 LR / (the original's mean edge energy): the search runs in LR
         # units, the joint objective's KG bound scaled to them (Point.metric)
-        ref = float(lr_reference(prep.X, prep.F).mean())
-        if not ref > 0.0:
+        lr_ref = float(lr_reference(prep.X, prep.F).mean())
+        if not lr_ref > 0.0:
             raise InputError("an LR target needs edges of non-zero length")
         if kind == "lr_rel":
-            kind, target = "lr", target / 100.0 * ref
+            kind, target = "lr", target / 100.0 * lr_ref
         max_kg = float(p.max_kg) if p.max_kg is not None else DEFAULT_MAX_KG
         kg_weight = target / max_kg
     need_lr = kind == "lr"
@@ -778,7 +778,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                          "fewer bits, the vertex order still exact")
         # (stack: this function, encode_single, codec.encode, then the caller of encode)
         if kind == "lr":
-            lr_c = float(closest.lr) * (100.0 / ref if asked_kind == "lr_rel" else 1.0)
+            lr_c = float(closest.lr) * (100.0 / lr_ref if asked_kind == "lr_rel" else 1.0)
             warnings.warn(f"no plan reaches {asked_kind} <= {asked:g} with KG <= "
                           f"{max_kg:g} %; the closest reached {asked_kind} {lr_c:.4g} at "
                           f"KG {float(closest.kg):.3g} %", stacklevel=4)
@@ -800,7 +800,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
             best = pt2
     reached = {"kg": kg, "bpvf": 8.0 * len(data) / fv}
     if lr is not None:
-        reached.update(lr=lr, lr_rel=100.0 * lr / ref)
+        reached.update(lr=lr, lr_rel=100.0 * lr / lr_ref)
     report = {
         "target": {asked_kind: asked},
         "target_met": not missed,
