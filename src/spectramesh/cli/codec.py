@@ -83,7 +83,7 @@ def register(sub) -> None:
                    "reaches it")
     t.add_argument("--target-bpvf", type=float, metavar="Y",
                    help="the largest size, in bits per vertex per frame (whole file): the "
-                   "best quality that fits")
+                   "lowest KG that fits (no stream the search saw is smaller and better)")
     t.add_argument("--target-lr-rel", type=float, metavar="Z",
                    help="the largest relative local-rigidity error LR_rel, in %%: the "
                    "1-ring LR over the original's own edge energy (scale-free); the "
