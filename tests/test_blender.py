@@ -262,7 +262,7 @@ sys.exit(subprocess.call([real, *args]))
                                      "target": "kg", "target_value": 1.0,
                                      "extra_args": "--keyframe-bits 12"}},
                                  {"stream": str(refused), "options": {"rank": 2}}])
-    assert r["targets"] == ["NONE", "kg", "lr"]
+    assert r["targets"] == ["NONE", "kg", "lr", "lr-rel"]
     assert r["errors"][0] is None
     assert "encode has no --rank" in r["errors"][1] and not refused.exists()
     (encode,) = [a for a in map(json.loads, log.read_text().splitlines())
