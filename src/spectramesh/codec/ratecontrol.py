@@ -116,6 +116,8 @@ class Outcome:
     tried: list = field(default_factory=list)
     #: error at a third of the landed step over the error at it (near 1: a floor)
     floor_ratio: float | None = None
+    #: share of the landed point's error energy that the key-frames explain (spectral)
+    keyframe_share: float | None = None
 
 
 def _kg_denominator(X: np.ndarray) -> float:
@@ -263,6 +265,15 @@ class SpectralCandidate(_Candidate):
         empty = [self._info(st, plan.step, np.zeros(st["coded"].size, bool))
                  for st in self.states]
         self.overhead = len(self._stream(plan, empty, [b""] * J))
+
+    def keyframe_share(self, pt: Point) -> float:
+        """The share of ``pt``'s error energy that the key-frames' quantisation explains:
+        each frame of a cluster inherits about its key-frame's error through the
+        transfer (the low frequencies are re-imposed, the detail is the key-frame's), an
+        error no step of the coefficients lowers."""
+        total = (pt.kg / 100.0 * self.denom) ** 2
+        key = sum(st["key_err2"] * st["frames"].size for st in self.states)
+        return float(key / total) if total > 0 else 0.0
 
     def max_ranks(self) -> tuple:
         return tuple(st["shape"].max_rank(self.layout) if "shape" in st else 0
@@ -558,6 +569,13 @@ def _at_target(pt: Point, kind: str, target: float, fv: int) -> float:
 FLOOR_RATIO = 0.65
 #: Finer key-frame grids a size target tries when its spectral plan sits on its floor.
 KEYFRAME_RETRIES = 2
+#: ... and only while its key-frames explain at least this share of its error energy
+#: (:meth:`SpectralCandidate.keyframe_share`, an underestimate: the transfer amplifies
+#: the key-frame's error). Measured where a finer grid won: 0.74 and 0.41 (the walker of
+#: the tests at 1.84 and 2.0 bpvf), 0.12 (horse_gallop, 1.2 bpvf); where it lost: 0.12
+#: (cesium_man_welded, 0.9 bpvf), and 0.036 / 0.037 for a second grid once the first
+#: had won (walker at 2.0, horse at 1.2 bpvf): the bound stops those.
+KEYFRAME_FLOOR_SHARE = 0.08
 #: Most full evaluations (the transfer on every frame) of a size target's final choice.
 SIZE_CHOICE_EVALS = 16
 
@@ -651,6 +669,8 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 state["closest"] = x
         outcomes.append(Outcome(cand.name, pt, len(tried), time.perf_counter() - t,
                                 [(x.step, x.factor, x.bytes, x.kg, x.lr) for x in tried]))
+        if pt is not None and isinstance(cand, SpectralCandidate):
+            outcomes[-1].keyframe_share = round(cand.keyframe_share(pt), 3)
         if pt is not None and _better(kind, pt, state["best"], fv):
             state["best"] = pt
         if bar is not None:  # not `if bar`: a tqdm without a total refuses bool()
@@ -738,6 +758,8 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
             c0 = top.cand if top is not None else None
             if not isinstance(c0, SpectralCandidate) or c0.tool != ClusterTool.SPECTRAL_PCA:
                 break
+            if c0.keyframe_share(top) < KEYFRAME_FLOOR_SHARE:
+                break  # the key-frames explain little of the error: a finer grid cannot pay
             finer = c0.evaluate(top.step / 3.0, 1.0, top.ranks)
             points.append((c0.name, finer))
             if finer.kg < FLOOR_RATIO * top.kg:
@@ -810,7 +832,8 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
             {"name": o.name, "evals": o.evals, "seconds": round(o.seconds, 3),
              "bytes": None if o.point is None else o.point.bytes,
              "kg": None if o.point is None else o.point.kg,
-             "floor_ratio": o.floor_ratio} for o in outcomes],
+             "floor_ratio": o.floor_ratio, "keyframe_share": o.keyframe_share}
+            for o in outcomes],
             # every point evaluated: KG on every frame where "full", else the estimate
             "points": [{"candidate": name, "bytes": x.bytes, "kg": x.kg, "full": x.exact,
                         **({"lr": x.lr} if x.lr is not None else {})} for name, x in points],
