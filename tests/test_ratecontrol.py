@@ -176,6 +176,17 @@ def test_lr_target_never_trades_kg_past_its_bound(walker):
     assert len(data) <= 1.1 * len(kg_data)
 
 
+def test_lr_rel_target_and_its_bound_through_the_ghost_scheme(walker):
+    """The multi-resolution scheme takes the LR_rel target and the KG bound for the
+    full mesh (the inner stream gets them translated to the ghost)."""
+    data, out, st = _encode_lr(walker, ghost=250, target_lr_rel=0.5, max_kg=1.0)
+    kg = metrics.kg_error(walker.vertices, out.vertices)
+    rel = metrics.lr_rel(walker.vertices, out.vertices, walker.faces)
+    assert kg <= 1.0 and rel <= 0.5, (kg, rel)
+    assert st["target"] == {"lr_rel": 0.5} and st["target_met"] and st["max_kg"] == 1.0
+    assert st["reached"]["lr_rel"] == pytest.approx(rel, rel=1e-3)
+
+
 def test_max_kg_needs_an_lr_target():
     with pytest.raises(UsageError, match="max_kg"):
         EncodeParams(target_kg=1.0, max_kg=2.0).check()

@@ -692,6 +692,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         if len(cands) > 1:
             q0 = cands[0].start_step(kind, target)
             probes = [c.evaluate(q0, RANK_RULE_FACTOR) for c in cands]
+            points.extend((c.name, x) for c, x in zip(cands, probes, strict=True))
             score = [_at_target(x, kind, target, fv) for x in probes]
             cands = [cands[int(np.argmin(score))]]
         pt = run(cands[0])

@@ -37,7 +37,7 @@ from ...metrics import lr_error, lr_reference
 from ...runtime.parallel import Background, run_in_background
 from ..components import code_keyframes
 from ..decoder import decode
-from ..defaults import DEFAULT_TARGET_KG
+from ..defaults import DEFAULT_MAX_KG, DEFAULT_TARGET_KG
 from ..limits import DecodeLimits
 from ..params import (
     MAX_CLUSTERS,
@@ -288,8 +288,10 @@ def _encode_ghost(animation: Animation, n_ghost: int, jobs: list, *,
     kind = target = None
     if targets or not (p.fixed or p.tool != "auto"):
         (kind, target), = (targets or {"kg": DEFAULT_TARGET_KG}).items()
-    asked_kind, asked, lr_ref = kind, target, None
+    asked_kind, asked, lr_ref, max_kg = kind, target, None, None
     if kind in ("lr", "lr_rel"):
+        # the joint objective's KG bound holds for the full mesh's KG
+        max_kg = float(p.max_kg) if p.max_kg is not None else DEFAULT_MAX_KG
         # an LR_rel target in the full mesh's LR units (its mean edge energy); the inner
         # stream gets an absolute LR target on the ghost
         lr_ref = float(lr_reference(X, F).mean())
@@ -339,7 +341,11 @@ def _encode_ghost(animation: Animation, n_ghost: int, jobs: list, *,
                               "key-frames would reach it", stacklevel=4)
                 room = (0.2 * aim) ** 2
             return {"target_kg": float(np.sqrt(room)) / scale}
-        return {"target_lr": max(aim - lr_floor, 0.2 * aim) / scale}
+        # the KG bound as a KG target is translated (the transfer's floor taken out)
+        bound = 0.93 * max_kg
+        room = max(bound ** 2 - floor ** 2, (0.2 * bound) ** 2)
+        return {"target_lr": max(aim - lr_floor, 0.2 * aim) / scale,
+                "max_kg": float(np.sqrt(room))}
 
     lr_floor = 0.0
     if kind == "lr":
@@ -392,7 +398,8 @@ def _encode_ghost(animation: Animation, n_ghost: int, jobs: list, *,
         if kind is None or kind == "bpvf":
             break
         value = reached[kind]
-        if ACCEPT * target <= value <= target:
+        over = max_kg is not None and reached["kg"] > max_kg  # the LR target's KG bound
+        if ACCEPT * target <= value <= target and not over:
             break  # (a second inner search for a few % of size would double the time)
         # One correction: the ghost-caused part of the error against the inner stream's.
         inner_reached = inner_stats.get("reached", {}).get(kind)
@@ -402,15 +409,23 @@ def _encode_ghost(animation: Animation, n_ghost: int, jobs: list, *,
                   else max(value - lr_floor, 1e-12))
         # (bounded: one bad estimate must not send the inner stream to either extreme)
         inner_params.update(inner_target(float(np.clip(caused / inner_reached, 0.5, 4.0))))
+        if over:  # the inner bound, tightened by what the full mesh's KG overshot
+            inner_params["max_kg"] *= 0.95 * max_kg / reached["kg"]
     # of the attempts, the smallest that meets the target, else the closest
-    ok = [a for a in attempts if kind is None or a[2][kind] <= target]
+    def met(reached: dict) -> bool:
+        return kind is None or (reached[kind] <= target
+                                and (max_kg is None or reached["kg"] <= max_kg))
+
+    ok = [a for a in attempts if met(a[2])]
     data, inner_stats, reached, _ = (min(ok, key=lambda a: len(a[0])) if ok else
                                      min(attempts, key=lambda a: a[2][kind]))
     if stats is not None:
         stats.update({k: v for k, v in inner_stats.items()
                       if k not in ("encode_s", "bytes", "reached", "target_met")})
         if kind is not None:
-            stats.update(target={asked_kind: asked}, target_met=reached[kind] <= target)
+            stats.update(target={asked_kind: asked}, target_met=met(reached))
+        if max_kg is not None:
+            stats.update(max_kg=max_kg)
         stats.update(reached=reached, bytes=len(data), encode_s=time.perf_counter() - t0)
         stats["ghost"] = {
             "vertices": int(kept.size), "of": int(n), "faces": int(Fg.shape[0]),
