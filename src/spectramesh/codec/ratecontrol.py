@@ -1,7 +1,11 @@
 """Rate control: the plan that gives the smallest stream at the quality asked for.
 
 A target is one of: the largest Karni-Gotsman error (``kg``, %), the largest size
-(``bpvf``, whole file) or the largest local-rigidity error (``lr``). The encoder has two
+(``bpvf``, whole file) or the largest local-rigidity error (``lr_rel``, %: LR over the
+original's own edge energy, scale-free; ``lr``: the deprecated absolute form). An LR
+target is a joint KG + LR objective: the stream must also keep KG within ``max_kg``
+(:data:`~spectramesh.codec.defaults.DEFAULT_MAX_KG`), and of two streams of about the
+same size the one of lower LR wins. The encoder has two
 families of tools (:class:`~spectramesh.codec.params.ClusterTool`):
 
 - the vertex-domain trajectory PCA: no basis and no key-frame; a closed-loop evaluation
@@ -20,7 +24,10 @@ The rank follows the step (:func:`~spectramesh.codec.coders.rank_for_step`: comp
 below the quantisation noise do not pay), scaled by a factor the search also tries.
 Candidates that cannot reach the target (a spectral basis whose transfer error floor is
 above it) are dropped as soon as that shows. Of the candidates that reach the target
-the smallest stream wins (for a size target: the smallest error).
+the smallest stream wins. For a size target the smallest KG wins, measured on every
+frame: the spectral evaluations estimate KG on a subset of frames, so the few best
+points are evaluated in full before the choice, and no point the search evaluated is
+both smaller and of lower KG than the one returned (see :func:`_size_choice`).
 
 The measured qualities are computed exactly as the decoder will produce the frames
 (aligned space; a rigid motion changes neither KG nor LR).
@@ -39,7 +46,7 @@ from ..cluster import kmedoids
 from ..coding.coefficients import encode_cluster_coefficients
 from ..coding.trajectory import BlockShape, Layout, SpatialCoder, encode_block, svd_layout
 from ..errors import InputError
-from ..metrics import lr_error, lr_per_frame
+from ..metrics import lr_error, lr_per_frame, lr_reference
 from ..runtime.parallel import run_tasks
 from ..transfer import DeformationTransfer
 from .coders import (
@@ -51,7 +58,7 @@ from .coders import (
     vertex_info,
 )
 from .components import band_steps
-from .defaults import DEFAULT_TARGET_KG
+from .defaults import DEFAULT_MAX_KG, DEFAULT_TARGET_KG
 from .params import (
     TOOL_NAMES,
     ClusterInfo,
@@ -83,12 +90,18 @@ class Point:
     build: object = None  # () -> (stream bytes, plan, kg, lr) from a full evaluation
     ranks: tuple = ()  # the rank of each cluster
     cand: object = None  # the candidate that evaluated it
+    #: an LR target's KG bound as LR per KG (target LR / max KG; 0: no bound)
+    kg_weight: float = 0.0
+    #: whether kg (and lr) were measured on every frame (else a subset estimate)
+    exact: bool = True
 
     def metric(self, kind: str, fv: int) -> float:
         if kind == "kg":
             return self.kg
         if kind == "lr":
-            return float(self.lr)
+            # the joint objective: LR, or the KG bound scaled to the LR target where it
+            # binds (the point meets both exactly when this meets the LR target)
+            return max(float(self.lr), self.kg * self.kg_weight)
         return 8.0 * self.bytes / fv
 
 
@@ -103,6 +116,8 @@ class Outcome:
     tried: list = field(default_factory=list)
     #: error at a third of the landed step over the error at it (near 1: a floor)
     floor_ratio: float | None = None
+    #: share of the landed point's error energy that the key-frames explain (spectral)
+    keyframe_share: float | None = None
 
 
 def _kg_denominator(X: np.ndarray) -> float:
@@ -114,6 +129,8 @@ class _Candidate:
     """A structure whose step rate control searches; subclasses evaluate one step."""
 
     name = ""
+    #: an LR target's KG bound, as :attr:`Point.kg_weight` (set by :func:`choose_plan`)
+    kg_weight = 0.0
 
     def __init__(self, prep: Prepared, p: EncodeParams, need_lr: bool):
         self.prep, self.p, self.need_lr = prep, p, need_lr
@@ -182,7 +199,8 @@ class VertexCandidate(_Candidate):
         kg, lr = self.quality(self.Y, Y_hat)
         plan = self.plan(step, r)
         return Point(step, factor, self.overhead + len(blk.data), kg, lr,
-                     build=lambda: (self._stream(plan, blk.data), plan, kg, lr), ranks=(r,))
+                     build=lambda: (self._stream(plan, blk.data), plan, kg, lr), ranks=(r,),
+                     kg_weight=self.kg_weight)
 
 
 #: Basis size of the spectral tool under rate control (at most a third of the vertices):
@@ -207,7 +225,8 @@ class SpectralCandidate(_Candidate):
         self.align, self.layout, self.bits = align, layout, int(keyframe_bits)
         self.motion_bytes, _, _, self.Y = prep.motion(p, align)
         Y, F = self.Y, prep.F
-        self.clustering = kmedoids(Y, max(1, int(clusters)))
+        self.clusters_asked = max(1, int(clusters))
+        self.clustering = kmedoids(Y, self.clusters_asked)
         J = len(self.clustering.medoids)
         self.bases = int(bases)
         self.name = f"spectral J={J} K={bases} bits={self.bits} {layout.name.lower()}"
@@ -246,6 +265,15 @@ class SpectralCandidate(_Candidate):
         empty = [self._info(st, plan.step, np.zeros(st["coded"].size, bool))
                  for st in self.states]
         self.overhead = len(self._stream(plan, empty, [b""] * J))
+
+    def keyframe_share(self, pt: Point) -> float:
+        """The share of ``pt``'s error energy that the key-frames' quantisation explains:
+        each frame of a cluster inherits about its key-frame's error through the
+        transfer (the low frequencies are re-imposed, the detail is the key-frame's), an
+        error no step of the coefficients lowers."""
+        total = (pt.kg / 100.0 * self.denom) ** 2
+        key = sum(st["key_err2"] * st["frames"].size for st in self.states)
+        return float(key / total) if total > 0 else 0.0
 
     def max_ranks(self) -> tuple:
         return tuple(st["shape"].max_rank(self.layout) if "shape" in st else 0
@@ -353,7 +381,9 @@ class SpectralCandidate(_Candidate):
         else:
             def build():
                 return self.evaluate(step, factor, ranks_t, full=True).build()
-        return Point(step, factor, size, kg, lr, build=build, ranks=ranks_t, cand=self)
+        exact = full or all(st["coded"].size <= SUBSET_FRAMES for st in self.states)
+        return Point(step, factor, size, kg, lr, build=build, ranks=ranks_t, cand=self,
+                     kg_weight=self.kg_weight, exact=exact)
 
 
 def _aim(kind: str, target: float) -> float:
@@ -370,13 +400,20 @@ def _in_window(kind: str, m: float, target: float) -> bool:
     return target * lo <= m <= target * hi
 
 
+#: An LR target's streams whose sizes differ by at most this fraction count as of equal
+#: size: of two such, the lower LR wins (the joint objective's second criterion).
+EQUAL_SIZE = 0.01
+
+
 def _better(kind: str, a: Point, b: Point | None, fv: int) -> bool:
-    """Whether feasible point ``a`` beats ``b``: fewer bytes (quality targets) or a
-    smaller error (size target)."""
+    """Whether feasible point ``a`` beats ``b``: fewer bytes (quality targets; for an LR
+    target, at about equal size, a lower LR) or a smaller error (size target)."""
     if b is None:
         return True
     if kind == "bpvf":
         return a.kg < b.kg
+    if kind == "lr" and abs(a.bytes - b.bytes) <= EQUAL_SIZE * min(a.bytes, b.bytes):
+        return float(a.lr) < float(b.lr)
     return a.bytes < b.bytes
 
 
@@ -527,6 +564,62 @@ def _at_target(pt: Point, kind: str, target: float, fv: int) -> float:
     return pt.bytes * (m / target) ** (-_SLOPE["bpvf"] / _SLOPE[kind])
 
 
+#: A candidate is near its floor when a three times finer step leaves at least this share
+#: of its error: more clusters may then pay, and for a size target finer key-frames.
+FLOOR_RATIO = 0.65
+#: Finer key-frame grids a size target tries when its spectral plan sits on its floor.
+KEYFRAME_RETRIES = 2
+#: ... and only while its key-frames explain at least this share of its error energy
+#: (:meth:`SpectralCandidate.keyframe_share`, an underestimate: the transfer amplifies
+#: the key-frame's error). Measured where a finer grid won: 0.74 and 0.41 (the walker of
+#: the tests at 1.84 and 2.0 bpvf), 0.12 (horse_gallop, 1.2 bpvf); where it lost: 0.12
+#: (cesium_man_welded, 0.9 bpvf), and 0.036 / 0.037 for a second grid once the first
+#: had won (walker at 2.0, horse at 1.2 bpvf): the bound stops those.
+KEYFRAME_FLOOR_SHARE = 0.08
+#: Most full evaluations (the transfer on every frame) of a size target's final choice.
+SIZE_CHOICE_EVALS = 16
+
+
+def _size_choice(points: list[Point], target: float, fv: int) -> tuple[Point | None, int]:
+    """The lowest-KG point of ``points`` that fits in ``target`` bpvf, KG measured on
+    every frame; and the full evaluations that took.
+
+    A spectral evaluation estimates KG on a subset of frames (bytes are exact), so the
+    estimates of two points on a floor can rank them wrongly: a stream bigger *and*
+    worse than one the search saw could win (issue 23). Every point whose KG (exact, or
+    estimated where not yet measured) is below the best exact one so far is evaluated
+    in full, lowest first, until none is left (at most :data:`SIZE_CHOICE_EVALS`);
+    of equal KG the smaller stream wins. The returned point is thus never beaten on
+    both axes (fewer bytes and a lower KG) by a point the search evaluated. Each point
+    measured in full is replaced in ``points`` by its full evaluation.
+    """
+    def fits():
+        return [i for i, x in enumerate(points) if 8.0 * x.bytes / fv <= target]
+
+    def key(i):
+        return (points[i].kg, points[i].bytes)
+
+    if not fits():
+        return None, 0
+    evals = 0
+    best = None
+    while True:
+        pending = [i for i in fits() if best is None or key(i) < key(best)]
+        exact = [i for i in pending if points[i].exact]
+        if exact:
+            best = min(exact, key=key)
+            continue
+        if not pending or evals >= SIZE_CHOICE_EVALS:
+            break
+        i = min(pending, key=key)
+        x = points[i]
+        points[i] = x.cand.evaluate(x.step, x.factor, x.ranks, full=True)
+        evals += 1
+    if best is None:  # (only if every fitting point was an estimate past the budget)
+        best = min(fits(), key=key)
+    return points[best], evals
+
+
 def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 progress: bool = False):
     """Return ``(stream bytes, plan, report)`` for ``p``'s target (or the default one).
@@ -542,8 +635,22 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         raise InputError("rate control chooses among the trajectory tools; the predictive "
                          "tool takes fixed parameters (clusters, bases, coef_step)")
     fv = prep.n_frames * prep.n_vertices
+    asked_kind, asked = kind, target
+    kg_weight, lr_ref, max_kg = 0.0, 1.0, None
+    if kind in ("lr", "lr_rel"):
+        # LR_rel = 100 LR / (the original's mean edge energy): the search runs in LR
+        # units, the joint objective's KG bound scaled to them (Point.metric)
+        lr_ref = float(lr_reference(prep.X, prep.F).mean())
+        if not lr_ref > 0.0:
+            raise InputError("an LR target needs edges of non-zero length")
+        if kind == "lr_rel":
+            kind, target = "lr", target / 100.0 * lr_ref
+        max_kg = float(p.max_kg) if p.max_kg is not None else DEFAULT_MAX_KG
+        kg_weight = target / max_kg
     need_lr = kind == "lr"
     outcomes: list[Outcome] = []
+    #: every point evaluated, with the candidate's name (a size target chooses among them)
+    points: list[tuple[str, Point]] = []
     state = {"best": None, "closest": None}
     bar = None
     if progress:
@@ -554,6 +661,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
     def run(cand, start=None) -> Point | None:
         t = time.perf_counter()
         pt, tried = land(cand, kind, target, fv, start=start)
+        points.extend((cand.name, x) for x in tried)
         for x in tried:
             c = state["closest"]
             gap = abs(np.log(x.metric(kind, fv) / target))
@@ -561,6 +669,8 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 state["closest"] = x
         outcomes.append(Outcome(cand.name, pt, len(tried), time.perf_counter() - t,
                                 [(x.step, x.factor, x.bytes, x.kg, x.lr) for x in tried]))
+        if pt is not None and isinstance(cand, SpectralCandidate):
+            outcomes[-1].keyframe_share = round(cand.keyframe_share(pt), 3)
         if pt is not None and _better(kind, pt, state["best"], fv):
             state["best"] = pt
         if bar is not None:  # not `if bar`: a tqdm without a total refuses bool()
@@ -577,9 +687,12 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
         lay = pca_layout(p.layout, ClusterTool.VERTEX_PCA)
         aligns = [bool(p.align)] if p.align is not None else [True, False]
         cands = [VertexCandidate(prep, p, need_lr, al, lay) for al in aligns]
+        for c in cands:
+            c.kg_weight = kg_weight
         if len(cands) > 1:
             q0 = cands[0].start_step(kind, target)
             probes = [c.evaluate(q0, RANK_RULE_FACTOR) for c in cands]
+            points.extend((c.name, x) for c, x in zip(cands, probes, strict=True))
             score = [_at_target(x, kind, target, fv) for x in probes]
             cands = [cands[int(np.argmin(score))]]
         pt = run(cands[0])
@@ -612,6 +725,7 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                                          lay, workers=workers)
             except InputError:
                 continue
+            cand.kg_weight = kg_weight
             pt = run(cand, start)
             last = i + 1 == len(Js)
             floor_near = pt is None
@@ -620,10 +734,11 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 # floor is near: more clusters may pay (else they cannot), and at the
                 # last rung format 1.0's predictive coder on the same bases may
                 finer = cand.evaluate(pt.step / 3.0, 1.0, pt.ranks)
+                points.append((cand.name, finer))
                 err = "kg" if kind == "bpvf" else kind
                 ratio = finer.metric(err, fv) / pt.metric(err, fv)
                 outcomes[-1].floor_ratio = round(float(ratio), 3)
-                floor_near = ratio >= 0.65
+                floor_near = ratio >= FLOOR_RATIO
             if J > 1 and (last or p.clusters is not None) and floor_near:
                 # it wins at the finest qualities of long, high-rank captures
                 pp = run(cand.predictive(), pt.step if pt is not None else start)
@@ -635,9 +750,43 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 start = pt.step
             elif i + 2 < len(Js) and kind != "bpvf" and state["floor"] > 2.5 * target:
                 skip.add(i + 1)  # far from the target: skip the middle rung
+        # A size target on the spectral floor: the key-frame grid chosen for the KG the
+        # vertex tool reached at that size is then what binds (horse_gallop at 1.2
+        # bpvf: 10 bits, KG 0.446 % where 11 bits give 0.400 % in 1.17 bpvf), and more
+        # bytes buy nothing. Finer grids on the same clusters, while they win.
+        top = state["best"]
+        for _ in range(KEYFRAME_RETRIES if kind == "bpvf" and p.keyframe_bits is None else 0):
+            c0 = top.cand if top is not None else None
+            if not isinstance(c0, SpectralCandidate) or c0.tool != ClusterTool.SPECTRAL_PCA:
+                break
+            if c0.keyframe_share(top) < KEYFRAME_FLOOR_SHARE:
+                break  # the key-frames explain little of the error: a finer grid cannot pay
+            finer = c0.evaluate(top.step / 3.0, 1.0, top.ranks)
+            points.append((c0.name, finer))
+            if finer.kg < FLOOR_RATIO * top.kg:
+                break  # not on a floor: a finer step still pays, the grid does not bind
+            nb = max(c0.bits + 1, _spectral_bits(top.step, prep, "kg", float(top.kg)))
+            if nb > 16:
+                break
+            try:
+                c2 = SpectralCandidate(prep, p, need_lr, c0.align, c0.clusters_asked, K, nb,
+                                       lay, workers=workers)
+            except InputError:
+                break
+            c2.kg_weight = kg_weight
+            run(c2, top.step)
+            if state["best"] is top:
+                break  # the finer grid did not win
+            top = state["best"]
     if bar is not None:
         bar.close()
     best, closest = state["best"], state["closest"]
+    full_evals = 0
+    if kind == "bpvf" and best is not None:
+        # the lowest KG that fits, measured on every frame, beaten by no point seen
+        pts = [x for _, x in points]
+        best, full_evals = _size_choice(pts, target, fv)
+        points = [(name, x) for (name, _), x in zip(points, pts, strict=True)]
     missed = best is None
     if missed:
         if closest is None:
@@ -651,31 +800,45 @@ def choose_plan(prep: Prepared, p: EncodeParams, *, workers: int | None = None,
                 hint += ("; --any-face-order (any_face_order=True) codes the faces in "
                          "fewer bits, the vertex order still exact")
         # (stack: this function, encode_single, codec.encode, then the caller of encode)
-        warnings.warn(f"no plan reaches {kind} <= {target:g}; the closest reached "
-                      f"{closest.metric(kind, fv):.4g}{hint}", stacklevel=4)
+        if kind == "lr":
+            lr_c = float(closest.lr) * (100.0 / lr_ref if asked_kind == "lr_rel" else 1.0)
+            warnings.warn(f"no plan reaches {asked_kind} <= {asked:g} with KG <= "
+                          f"{max_kg:g} %; the closest reached {asked_kind} {lr_c:.4g} at "
+                          f"KG {float(closest.kg):.3g} %", stacklevel=4)
+        else:
+            warnings.warn(f"no plan reaches {kind} <= {target:g}; the closest reached "
+                          f"{closest.metric(kind, fv):.4g}{hint}", stacklevel=4)
         best = closest
     data, plan, kg, lr = best.build()
     if not missed and kind != "bpvf" and isinstance(best.cand, SpectralCandidate):
         # the search estimated the error on a subset of frames: if the full stream is
         # over the target, step down along the local slope (at most twice)
         for _ in range(2):
-            m = kg if kind == "kg" else lr
+            m = kg if kind == "kg" else max(lr, kg * kg_weight)
             if m <= target:
                 break
             f = (_aim(kind, target) / m) ** (1.0 / _SLOPE[kind])
             pt2 = best.cand.evaluate(best.step * f, best.factor, best.ranks, full=True)
             data, plan, kg, lr = pt2.build()
             best = pt2
+    reached = {"kg": kg, "bpvf": 8.0 * len(data) / fv}
+    if lr is not None:
+        reached.update(lr=lr, lr_rel=100.0 * lr / lr_ref)
     report = {
-        "target": {kind: target},
+        "target": {asked_kind: asked},
         "target_met": not missed,
-        "reached": {"kg": kg, "bpvf": 8.0 * len(data) / fv,
-                    **({"lr": lr} if lr is not None else {})},
+        "reached": reached,
+        **({"max_kg": max_kg} if max_kg is not None else {}),
         "rate_control": {"candidates": [
             {"name": o.name, "evals": o.evals, "seconds": round(o.seconds, 3),
              "bytes": None if o.point is None else o.point.bytes,
              "kg": None if o.point is None else o.point.kg,
-             "floor_ratio": o.floor_ratio} for o in outcomes],
+             "floor_ratio": o.floor_ratio, "keyframe_share": o.keyframe_share}
+            for o in outcomes],
+            # every point evaluated: KG on every frame where "full", else the estimate
+            "points": [{"candidate": name, "bytes": x.bytes, "kg": x.kg, "full": x.exact,
+                        **({"lr": x.lr} if x.lr is not None else {})} for name, x in points],
+            "full_evaluations": full_evals,
             "seconds": time.perf_counter() - t0},
         "clusters": plan.clusters,
         "bases": plan.bases,
