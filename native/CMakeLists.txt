@@ -73,11 +73,19 @@ if(EMSCRIPTEN)
   list(JOIN smsh_exports "," smsh_exports_csv)
   add_executable(smsh_wasm $<TARGET_OBJECTS:smsh_objects>)
   set_target_properties(smsh_wasm PROPERTIES OUTPUT_NAME smsh SUFFIX .mjs)
-  target_link_options(smsh_wasm PRIVATE -fexceptions -sALLOW_MEMORY_GROWTH=1
+  # libsmsh throws: WebAssembly's own exceptions (-fwasm-exceptions: Chromium >= 95,
+  # Firefox >= 100, Safari >= 15.2, Node >= 17) make a smaller module (0.68 MB and a 17 kB
+  # .mjs, against 0.81 MB and 39 kB with emscripten's JS-based -fexceptions) and decode at
+  # the same speed (W1, docs/benchmarks.md "WebAssembly decoder"); -msimd128 gained nothing
+  # measurable (Debian's Eigen 3.4 has no WebAssembly SIMD kernels). Both are options.
+  set(SMSH_WASM_EXCEPTIONS -fwasm-exceptions CACHE STRING "-fwasm-exceptions or -fexceptions")
+  set(SMSH_WASM_FLAGS "" CACHE STRING "extra compile and link flags of the WASM build")
+  separate_arguments(smsh_wasm_flags UNIX_COMMAND "${SMSH_WASM_FLAGS}")
+  target_link_options(smsh_wasm PRIVATE ${SMSH_WASM_EXCEPTIONS} ${smsh_wasm_flags} -sALLOW_MEMORY_GROWTH=1
     -sMAXIMUM_MEMORY=4GB -sMODULARIZE=1 -sEXPORT_ES6=1 -sEXPORT_NAME=createSmsh
     -sENVIRONMENT=web,worker -sEXPORTED_FUNCTIONS=${smsh_exports_csv}
     -sEXPORTED_RUNTIME_METHODS=UTF8ToString)
-  target_compile_options(smsh_objects PRIVATE -fexceptions)
+  target_compile_options(smsh_objects PRIVATE ${SMSH_WASM_EXCEPTIONS} ${smsh_wasm_flags})
   return()
 endif()
 
