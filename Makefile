@@ -79,6 +79,8 @@ web:
 	NODE_PATH=/usr/share/nodejs cmake --build native/build-wasm -j $(NATIVE_JOBS)
 	mkdir -p web/dist
 	cp native/build-wasm/smsh.mjs native/build-wasm/smsh.wasm web/dist/
+	mkdir -p src/spectramesh/htmlreport/assets/wasm  # the report inlines the decoder
+	cp web/dist/smsh.mjs web/dist/smsh.wasm src/spectramesh/htmlreport/assets/wasm/
 
 clean:
-	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache native/build native/build-asan native/build-fuzz native/build-wasm web/dist
+	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache native/build native/build-asan native/build-fuzz native/build-wasm web/dist src/spectramesh/htmlreport/assets/wasm

@@ -10,6 +10,7 @@ camera, with per-vertex error colour maps. The file needs no network and no serv
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,10 +22,21 @@ from ..runtime.files import atomic_path
 from .data import BIT_PARTS, ReportData, frame_bits, lr_vertex_map, report_data
 from .page import MB, RenderedReport, render
 from .player import FramePlan, plan_frames, player_payload
+from .view import UpGuess, guess_up
+from .wasm import PageDecoder, find_decoder
 
-__all__ = ["BIT_PARTS", "MB", "FramePlan", "RenderedReport", "ReportData", "ReportResult",
-           "frame_bits", "lr_vertex_map", "plan_frames", "player_payload", "render", "report",
-           "report_data"]
+__all__ = ["BIT_PARTS", "MB", "DecoderMissingWarning", "FramePlan", "PageDecoder",
+           "RenderedReport", "ReportData", "ReportResult", "UpGuess", "find_decoder",
+           "frame_bits", "guess_up", "lr_vertex_map", "plan_frames", "player_payload",
+           "render", "report", "report_data"]
+
+#: Largest decoded animation (float32 bytes) the page decodes and holds itself; above it
+#: the report embeds the (subsampled) decoded positions, as without a decoder.
+MAX_IN_PAGE_BYTES = 1 << 30
+
+
+class DecoderMissingWarning(UserWarning):
+    """The report could not decode in the page: it embeds Python-decoded positions."""
 
 
 @dataclass(frozen=True)
@@ -37,6 +49,8 @@ class ReportResult:
     frames_shown: int  # frames in the player
     stride: int  # every stride-th frame is in the player
     figures: dict  # kg, lr, lr_rel, sted, rms_bbox, max_bbox, encode_s, decode_s, ...
+    decoded_in_page: bool = False  # the page decodes the stream (else positions embedded)
+    up: str = "y"  # the player's initial up axis
 
 
 def _stream_bytes(stream) -> tuple[bytes, str | None]:
@@ -51,9 +65,9 @@ def _stream_bytes(stream) -> tuple[bytes, str | None]:
 def report(original, stream, output, *, decoded: Animation | None = None,
            encode_seconds: float | None = None, decode_seconds: float | None = None,
            rd=None, rd_sequence: str | None = None,
-           budget_mb: float = 30.0, position_bits: int = 16, up: str = "y",
+           budget_mb: float = 30.0, position_bits: int = 16, up: str | None = None,
            title: str | None = None, read_options: dict | None = None,
-           force: bool = False) -> ReportResult:
+           force: bool = False, decode_in_page: bool | None = None) -> ReportResult:
     """Write the HTML report of a stream against the animation it was encoded from.
 
     Parameters
@@ -78,9 +92,16 @@ def report(original, stream, output, *, decoded: Animation | None = None,
         Largest file size in MB (10**6 bytes); above it the player's frames are subsampled.
     position_bits : int
         Quantisation of the player's positions, 8 to 16 bits per coordinate.
-    up : "y" or "z"
-        The player's initial up axis.
+    up : "y", "z" or None
+        The player's initial up axis (None: guessed from the data, see :func:`guess_up`).
     title : str, optional
+    decode_in_page : bool or None
+        Whether the page holds the stream and libsmsh in WebAssembly and decodes the
+        decoded side itself, every frame (:func:`find_decoder` finds it: ``make web``).
+        None: when the decoder is found and the decoded animation is at most 1 GiB of
+        float32, else the Python-decoded positions are embedded, with a
+        :class:`DecoderMissingWarning` and a note on the page; True: the decoder is
+        required; False: embed the positions.
 
     Returns
     -------
@@ -93,7 +114,8 @@ def report(original, stream, output, *, decoded: Animation | None = None,
     FormatError
         When the stream is not valid.
     UsageError
-        For bad options, an existing output without ``force``, or a budget too small.
+        For bad options, an existing output without ``force``, or a budget too small, or
+        ``decode_in_page=True`` without the decoder.
     """
     sources = {}
     if not isinstance(original, Animation):
@@ -113,13 +135,29 @@ def report(original, stream, output, *, decoded: Animation | None = None,
         except (KeyError, ValueError) as exc:
             raise InputError(f"{rd}: not an rd.csv of spectramesh bench rd ({exc})") from None
         sources["rd"] = str(rd)
+    decoder, why = (None, "it was not asked for (decode_in_page=False)")
+    if decode_in_page is not False:
+        decoder, why = find_decoder()
+        if decoder is None:
+            why = f"the WebAssembly decoder was not found ({why}; `make web` builds it)"
+        size = 12 * original.n_frames * original.n_vertices
+        if decoder is not None and size > MAX_IN_PAGE_BYTES:
+            decoder, why = None, (f"the decoded animation ({size / 2**30:.1f} GiB of float32) "
+                                  f"is over the {MAX_IN_PAGE_BYTES / 2**30:g} GiB the page "
+                                  "decodes itself")
+        if decoder is None:
+            if decode_in_page:
+                raise UsageError(f"the report cannot decode in the page: {why}")
+            warnings.warn(f"the report embeds the Python-decoded positions: {why}",
+                          DecoderMissingWarning, stacklevel=2)
     output = Path(os.fspath(output))
     with atomic_path(output, force=force) as tmp:  # refuses an existing output up front
         d = report_data(original, data, decoded=decoded, encode_seconds=encode_seconds,
                         decode_seconds=decode_seconds)
         page = render(d, budget_bytes=int(budget_mb * MB), bits=position_bits, title=title,
-                      sources=sources, rd_rows=rows, rd_sequence=rd_sequence, up=up)
+                      sources=sources, rd_rows=rows, rd_sequence=rd_sequence, up=up,
+                      stream=data, decoder=decoder, why_embedded=why)
         raw = page.html.encode("utf-8")
         tmp.write_bytes(raw)
     return ReportResult(output, len(raw), original.n_frames, int(page.plan.frames.size),
-                        page.plan.stride, dict(d.figures))
+                        page.plan.stride, dict(d.figures), page.decoded_in_page, page.up)

@@ -6,6 +6,7 @@ data included, is inlined, so the file opens from disk with no network and no se
 
 from __future__ import annotations
 
+import base64
 import html
 import json
 import math
@@ -19,6 +20,8 @@ from ..errors import UsageError
 from . import plots
 from .data import ReportData
 from .player import FramePlan, plan_frames, player_payload
+from .view import UpGuess, guess_up
+from .wasm import PageDecoder
 
 MB = 1_000_000
 #: Colours of the stream's sections in the budget bar (others grey).
@@ -38,6 +41,9 @@ class RenderedReport:
     html: str
     plan: FramePlan
     data: ReportData
+    decoded_in_page: bool = False  # the decoded side is decoded in the page
+    up: str = "y"  # the player's initial up axis
+    up_guess: UpGuess | None = None  # when it was guessed
 
 
 def _asset(name: str) -> str:
@@ -236,13 +242,28 @@ def rd_selection(rows: list[dict], d: ReportData, sequence: str | None) -> tuple
     return fits[0], [r for r in good if r["sequence"] == fits[0]]
 
 
-def _player_note(d: ReportData, plan: FramePlan, bits: int, step: float, budget: int) -> str:
+def _player_note(d: ReportData, plan: FramePlan, bits: int, step: float, budget: int,
+                 decoder: PageDecoder | None, stream_bytes: int) -> str:
     diag = d.figures["diagonal"] or 1.0
-    q = (f"Positions are quantised to {bits} bits per coordinate on one cube grid for both "
-         f"animations (step {step:.3g}, {100 * step / diag:.2g} % of the diagonal; the "
-         f"codec's RMS error is {_num(d.figures['rms_bbox'])} %). Error maps are computed at "
-         "full precision, then stored as 256 levels.")
+    grid = (f"{bits} bits per coordinate (step {step:.3g}, {100 * step / diag:.2g} % of the "
+            f"diagonal; the codec's RMS error is {_num(d.figures['rms_bbox'])} %)")
     n = d.original.n_frames
+    if decoder is not None:
+        q = (f"The decoded side is the stream itself ({_bytes(stream_bytes)}), decoded in this "
+             f"page by libsmsh in WebAssembly ({_bytes(decoder.nbytes)}, inlined): every "
+             "frame at full precision (float32). The original's positions are quantised to "
+             f"{grid}. Error maps are computed at full precision, then stored as 256 levels.")
+        if plan.stride == 1:
+            s = f" All {n:,} frames are shown (size budget {budget / MB:g} MB)."
+        else:
+            s = (f" The original and the error maps are subsampled to stay under the size "
+                 f"budget of {budget / MB:g} MB: every {ordinal(plan.stride)} frame, "
+                 f"{plan.frames.size:,} of {n:,} (the decoded side and the charts have all "
+                 "of them; the original shows its nearest earlier frame); a larger --budget "
+                 "shows more.")
+        return _e(q + s)
+    q = (f"Positions are quantised to {grid} on one cube grid for both animations. Error "
+         "maps are computed at full precision, then stored as 256 levels.")
     if plan.stride == 1:
         s = f" All {n:,} frames are shown (size budget {budget / MB:g} MB)."
     else:
@@ -252,10 +273,17 @@ def _player_note(d: ReportData, plan: FramePlan, bits: int, step: float, budget:
     return _e(q + s)
 
 
+def _embedded_note(why: str) -> str:
+    return ('<p class="note warn" id="decoder-note">The decoded side shows positions decoded '
+            "by Python and quantised, not the stream decoded in the page: "
+            f"{_e(why)}.</p>")
+
+
 def render(d: ReportData, *, budget_bytes: int = 30 * MB, bits: int = 16,
            title: str | None = None, sources: dict | None = None,
            rd_rows: list[dict] | None = None, rd_sequence: str | None = None,
-           up: str = "y") -> RenderedReport:
+           up: str | None = None, stream: bytes | None = None,
+           decoder: PageDecoder | None = None, why_embedded: str = "") -> RenderedReport:
     """Return the page of ``d`` as one HTML string within ``budget_bytes`` (UTF-8).
 
     Parameters
@@ -272,11 +300,24 @@ def render(d: ReportData, *, budget_bytes: int = 30 * MB, bits: int = 16,
     rd_rows, rd_sequence
         ``rd.csv`` rows of a ``bench rd`` sweep and the sequence to compare with
         (see :func:`rd_selection`).
-    up : "y" or "z"
-        The player's initial up axis.
+    up : "y", "z" or None
+        The player's initial up axis; None: guessed from the data
+        (:func:`spectramesh.htmlreport.view.guess_up`).
+    stream, decoder : bytes, PageDecoder, optional
+        The stream and the WebAssembly decoder: with both, the page holds them and decodes
+        the decoded side itself (every frame); else it embeds the decoded positions.
+    why_embedded : str
+        Why there is no decoder, for the page's note when the positions are embedded.
     """
-    if up not in ("y", "z"):
+    if up not in ("y", "z", None):
         raise UsageError(f"up must be 'y' or 'z', got {up!r}")
+    guess = None
+    if up is None:
+        guess = guess_up(d.original.vertices, d.original.faces)
+        up = guess.axis
+    in_page = stream is not None and decoder is not None
+    if not in_page and not why_embedded:
+        why_embedded = "no stream or no decoder was given to the page"
     name = d.original.name or d.info.get("name") or "animation"
     title = title or f"spectramesh report: {name}"
     sources = sources or {}
@@ -299,18 +340,26 @@ def render(d: ReportData, *, budget_bytes: int = 30 * MB, bits: int = 16,
         "FOOTER": (f"Made by spectramesh {_e(__version__)} (<code>spectramesh report</code>). "
                    "One self-contained file: it needs no network and no server."),
         "JS": _asset("player.js").replace("</script", "<\\/script"),
+        "STREAM": base64.b64encode(stream).decode("ascii") if in_page else "",
+        "WASM": base64.b64encode(decoder.wasm).decode("ascii") if in_page else "",
+        "GLUE": (base64.b64encode(decoder.script.encode("utf-8")).decode("ascii")
+                 if in_page else ""),
+        "DECODER_NOTE": "" if in_page else _embedded_note(why_embedded),
     }
     o = d.original
     room = budget_bytes
     for _ in range(4):  # the size estimate is close; re-plan if the result overshoots
         shell = _fill(fixed, data="", note="")
         rest = room - len(shell.encode("utf-8")) - 600  # 600: the note and JSON keys
-        plan = plan_frames(o.n_frames, o.n_vertices, o.n_faces,
-                           rest - _JSON_PER_FRAME * o.n_frames)
-        payload = player_payload(d, plan, bits=bits)
+        per_frame_json = _JSON_PER_FRAME * o.n_frames + (8 * o.n_frames if in_page else 0)
+        plan = plan_frames(o.n_frames, o.n_vertices, o.n_faces, rest - per_frame_json,
+                           meshes=1 if in_page else 2)
+        payload = player_payload(d, plan, bits=bits, in_page=in_page)
         payload["up"] = up
+        payload["up_reason"] = guess.reason if guess else f"+{up.upper()} as asked"
         data = json.dumps(payload, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
-        note = _player_note(d, plan, bits, payload["step"], budget_bytes)
+        note = _player_note(d, plan, bits, payload["step"], budget_bytes, decoder if in_page
+                            else None, len(stream) if in_page else 0)
         page = _fill(fixed, data=data, note=note)
         size = len(page.encode("utf-8"))
         if size <= budget_bytes or plan.stride >= o.n_frames:
@@ -319,7 +368,7 @@ def render(d: ReportData, *, budget_bytes: int = 30 * MB, bits: int = 16,
     if size > budget_bytes:
         raise UsageError(f"the report needs {size / MB:.2f} MB with a single frame in the "
                          f"player, over the budget of {budget_bytes / MB:g} MB")
-    return RenderedReport(page, plan, d)
+    return RenderedReport(page, plan, d, in_page, up, guess)
 
 
 def _fill(fixed: dict, *, data: str, note: str) -> str:

@@ -1,11 +1,15 @@
-"""The player's data: both animations quantised on one grid, error maps as 8-bit levels,
-frames subsampled to fit a byte budget.
+"""The player's data: the original quantised on a grid, error maps as 8-bit levels, frames
+subsampled to fit a byte budget; the decoded side decoded in the page from the stream.
 
 Layout (all little-endian, base64 in the page's JSON): ``faces`` uint32 ``(T, 3)``;
-``original`` and ``decoded`` uint16 ``(S, V, 3)`` for the ``S`` frames shown, position
-``origin + q * step`` on a cube grid of ``2**bits - 1`` steps over the box of both
-animations; each map uint8 ``(S, V)``, level ``l`` meaning ``l / 255 * vmax`` (values
-above ``vmax`` are drawn at the top colour).
+``original`` uint16 ``(S, V, 3)`` for the ``S`` frames shown, position
+``origin + q * step`` on a cube grid of ``2**bits - 1`` steps over its box; each map uint8
+``(S, V)``, level ``l`` meaning ``l / 255 * vmax`` (values above ``vmax`` are drawn at the
+top colour). ``decoder`` says where the decoded side comes from: ``"page"``, the stream
+itself decoded in the page by libsmsh in WebAssembly (every frame, float32; the page
+holds the stream and the decoder beside the JSON), or ``"embedded"`` (no WebAssembly
+decoder when the report was written): ``decoded`` uint16 ``(S, V, 3)`` on the grid of both
+animations.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ class FramePlan:
 
     stride: int
     frames: np.ndarray  # (S,) int64, original frame indices
-    bytes_per_frame: int  # in the page (base64), both meshes and every map
+    bytes_per_frame: int  # in the page (base64): the meshes embedded and every map
 
 
 def _b64(a: np.ndarray, dtype: str) -> str:
@@ -48,18 +52,19 @@ def b64_len(n_bytes: int) -> int:
 
 
 def plan_frames(n_frames: int, n_vertices: int, n_faces: int, budget: int,
-                n_maps: int = len(MAPS)) -> FramePlan:
+                n_maps: int = len(MAPS), meshes: int = 2) -> FramePlan:
     """Return the frames to show so that the player's data fits ``budget`` characters.
 
     Every frame when they fit, else every ``stride``-th from frame 0 with the smallest
-    stride that fits.
+    stride that fits. ``meshes``: the quantised animations embedded, 2 (the original
+    and the decoded) or 1 (the decoded side decoded in the page).
 
     Raises
     ------
     UsageError
         When not even one frame (and the faces) fits.
     """
-    per_frame = b64_len(n_vertices * (2 * 3 * 2 + n_maps))
+    per_frame = b64_len(n_vertices * (meshes * 3 * 2 + n_maps))
     fixed = b64_len(4 * 3 * n_faces)
     room = budget - fixed
     if room < per_frame:
@@ -100,7 +105,8 @@ def quantisation_grid(arrays, bits: int) -> tuple[np.ndarray, float]:
     return lo, step
 
 
-def player_payload(d: ReportData, plan: FramePlan, *, bits: int = 16) -> dict:
+def player_payload(d: ReportData, plan: FramePlan, *, bits: int = 16,
+                   in_page: bool = False) -> dict:
     """Return the JSON-ready data of the player for the frames of ``plan``.
 
     Parameters
@@ -110,14 +116,17 @@ def player_payload(d: ReportData, plan: FramePlan, *, bits: int = 16) -> dict:
         From :func:`plan_frames`.
     bits : int
         Position quantisation, 8 to 16 bits per coordinate.
+    in_page : bool
+        The decoded side is decoded in the page (no ``decoded`` positions; ``labels_all``,
+        the cluster of every frame, for its timeline of all frames).
     """
     if not 8 <= int(bits) <= 16:
         raise UsageError(f"position bits must be 8 to 16, got {bits}")
     bits = int(bits)
     sel = plan.frames
     A = d.original.vertices[sel]
-    B = d.decoded.vertices[sel]
-    origin, step = quantisation_grid([A, B], bits)
+    B = None if in_page else d.decoded.vertices[sel]
+    origin, step = quantisation_grid([A] if in_page else [A, B], bits)
     top = 2**bits - 1
 
     def q(X):
@@ -131,7 +140,7 @@ def player_payload(d: ReportData, plan: FramePlan, *, bits: int = 16) -> dict:
         maps.append({"key": key, "label": label, "unit": unit, "vmax": vmax,
                      "max": float(np.nanmax(d.maps[key])),
                      "percentile": SCALE_PERCENTILE, "data": _b64(levels, "u1")})
-    return {
+    payload = {
         "name": d.original.name or d.info.get("name") or "",
         "n_frames": d.original.n_frames,
         "n_vertices": d.original.n_vertices,
@@ -145,10 +154,16 @@ def player_payload(d: ReportData, plan: FramePlan, *, bits: int = 16) -> dict:
         "step": step,
         "centre": ((lo + hi) / 2).tolist(),
         "radius": float(np.linalg.norm(hi - lo) / 2) or 1.0,  # bounds everything: clipping
-        "fit": float((hi - lo).max() / 2) or 1.0,  # what the initial view frames
+        "fit": float((hi - lo).max() / 2) or 1.0,
+        "bbox": [lo.tolist(), hi.tolist()],  # of every frame: what the initial view frames
+        "decoder": "page" if in_page else "embedded",
         "faces": _b64(d.original.faces, "<u4"),
         "original": _b64(q(A), "<u2"),
-        "decoded": _b64(q(B), "<u2"),
         "maps": maps,
         "lut": _b64(colormap_lut(), "u1"),
     }
+    if in_page:
+        payload["labels_all"] = d.labels.tolist()
+    else:
+        payload["decoded"] = _b64(q(B), "<u2")
+    return payload

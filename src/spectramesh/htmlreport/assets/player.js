@@ -4,6 +4,13 @@
  * the original (left) and the decoded animation (right) in one canvas with one camera,
  * plays them in a loop, and follows the fragment: #frame=N&paused opens still at frame N;
  * &map=distance|lr|none and &speed=S choose the colour map and the speed.
+ *
+ * The decoded side (D.decoder === "page") is the stream itself (#sm-stream, base64),
+ * decoded here by libsmsh in WebAssembly (#sm-wasm, the binary; #sm-glue, emscripten's
+ * module as a classic script defining createSmsh): in a Worker made from a Blob URL, or,
+ * where no Worker can start, on the main thread a few frames at a time; cluster by cluster,
+ * each batch of frames drawn as it arrives. A failure shows the decoder's one-line
+ * message and its class ("CorruptStreamError: ..."), never an uncaught exception.
  * window.spectrameshPlayer exposes the state for tests and for the console.
  */
 (function () {
@@ -19,11 +26,21 @@
     return new Type(bytes.buffer);
   }
 
+  function bytes64(id) {
+    const text = document.getElementById(id).textContent.trim();
+    return decode64(text, Uint8Array);
+  }
+
   const V = D.n_vertices;
-  const S = D.frames.length; // frames shown
+  const S = D.frames.length; // frames of the original (and the maps) in the page
+  const inPage = D.decoder === "page";
+  // The timeline: every frame when the decoded side is decoded here, else those embedded.
+  const T = inPage ? Array.from({ length: D.n_frames }, (_, f) => f) : D.frames;
+  const TL = inPage ? D.labels_all : D.labels;
+  const N = T.length;
   const faces = decode64(D.faces, Uint32Array);
   const qOriginal = decode64(D.original, Uint16Array);
-  const qDecoded = decode64(D.decoded, Uint16Array);
+  const qDecoded = inPage ? null : decode64(D.decoded, Uint16Array);
   const maps = D.maps.map((m) => Object.assign({}, m, { levels: decode64(m.data, Uint8Array) }));
   const lut = decode64(D.lut, Uint8Array);
   const fps = D.fps > 0 ? D.fps : 30;
@@ -39,36 +56,58 @@
     pitch: 0.25,
     zoom: 1,
     pan: [0, 0, 0],
-    shown: 0, // index into D.frames of the frame on screen
+    fitDist: null, // camera distance that frames the box of every frame (resetView)
+    fitAspect: null, // the viewport aspect it was fitted for
+    pristine: true, // the view is still the fitted one (refitted on resize)
+    shown: 0, // index into T of the frame on screen
     draws: 0,
+  };
+
+  // The decoded side decoded in the page: F x V x 3 float32, a flag per frame.
+  const decode = {
+    mode: inPage ? "pending" : "embedded", // "worker" | "main" once started
+    ready: inPage ? new Uint8Array(D.n_frames) : null,
+    positions: null,
+    framesReady: 0,
+    done: !inPage,
+    error: null, // {kind, message}
+    startedMs: performance.now(),
+    firstFramesMs: null, // since the script started: the first batch of frames in hand
+    totalMs: null,
   };
 
   // ------------------------------------------------------------------ frames and time
 
   function shownIndexAt(t) {
     const f = Math.floor(t + 1e-9);
-    let k = Math.floor(f / D.stride);
-    return Math.max(0, Math.min(S - 1, k));
+    const k = inPage ? f : Math.floor(f / D.stride);
+    return Math.max(0, Math.min(N - 1, k));
   }
 
   function nearestShown(frame) {
+    if (inPage) return Math.max(0, Math.min(N - 1, Math.round(frame)));
     let best = 0;
-    for (let k = 0; k < S; k++) {
-      if (Math.abs(D.frames[k] - frame) < Math.abs(D.frames[best] - frame)) best = k;
+    for (let k = 0; k < N; k++) {
+      if (Math.abs(T[k] - frame) < Math.abs(T[best] - frame)) best = k;
     }
     return best;
   }
 
+  // The original's (and the maps') frame for timeline index k: its nearest earlier one.
+  function originalIndex(k) {
+    return inPage ? Math.min(S - 1, Math.floor(T[k] / D.stride)) : k;
+  }
+
   function seekShown(k) {
-    k = Math.max(0, Math.min(S - 1, k | 0));
-    state.t = D.frames[k];
+    k = Math.max(0, Math.min(N - 1, k | 0));
+    state.t = T[k];
     state.shown = k;
     requestDraw();
   }
 
   // ------------------------------------------------------------------ geometry per frame
 
-  function dequantise(q, k, out) {
+  function dequantise(q, k, out) { // frame k of the quantised frames q
     const o = D.origin, s = D.step, base = k * V * 3;
     for (let i = 0; i < V; i++) {
       const j = base + 3 * i;
@@ -149,7 +188,19 @@
 
   let prog = null, meshes = null, uni = null;
 
-  function makeMesh(q) {
+  // What a mesh draws at timeline index k: [key, fill(out) -> whether there is a frame].
+  const sources = {
+    original: (k) => [originalIndex(k), (P) => { dequantise(qOriginal, originalIndex(k), P); return true; }],
+    decoded: (k) => inPage
+      ? [decode.ready[T[k]] ? T[k] : -2 - T[k], (P) => {
+        if (!decode.ready[T[k]]) return false;
+        P.set(decode.positions.subarray(T[k] * V * 3, (T[k] + 1) * V * 3));
+        return true;
+      }]
+      : [k, (P) => { dequantise(qDecoded, k, P); return true; }],
+  };
+
+  function makeMesh(source) {
     const vao = gl.createVertexArray();
     gl.bindVertexArray(vao);
     const mk = (loc, size, type, norm, data) => {
@@ -160,11 +211,11 @@
       gl.vertexAttribPointer(loc, size, type, norm, 0, 0);
       return buf;
     };
-    const P = new Float32Array(3 * V), N = new Float32Array(3 * V), L = new Uint8Array(V);
+    const P = new Float32Array(3 * V), Nrm = new Float32Array(3 * V), L = new Uint8Array(V);
     const m = {
-      q, vao, P, N, L,
+      source, vao, P, N: Nrm, L, has: false,
       pos: mk(gl.getAttribLocation(prog, "position"), 3, gl.FLOAT, false, P),
-      nrm: mk(gl.getAttribLocation(prog, "normal"), 3, gl.FLOAT, false, N),
+      nrm: mk(gl.getAttribLocation(prog, "normal"), 3, gl.FLOAT, false, Nrm),
       lvl: mk(gl.getAttribLocation(prog, "level"), 1, gl.UNSIGNED_BYTE, true, L),
       loaded: -1, loadedMap: null,
     };
@@ -195,7 +246,7 @@
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
     gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
-    meshes = [makeMesh(qOriginal), makeMesh(qDecoded)];
+    meshes = [makeMesh(sources.original), makeMesh(sources.decoded)];
     meshes[1].colourable = true;
     gl.enable(gl.DEPTH_TEST);
     return true;
@@ -204,41 +255,82 @@
   function loadFrame(m, k) {
     const map = m.colourable ? maps.find((x) => x.key === state.map) : null;
     const key = map ? map.key : null;
-    if (m.loaded === k && m.loadedMap === key) return;
-    if (m.loaded !== k) {
-      dequantise(m.q, k, m.P);
-      vertexNormals(m.P, m.N);
-      gl.bindBuffer(gl.ARRAY_BUFFER, m.pos);
-      gl.bufferSubData(gl.ARRAY_BUFFER, 0, m.P);
-      gl.bindBuffer(gl.ARRAY_BUFFER, m.nrm);
-      gl.bufferSubData(gl.ARRAY_BUFFER, 0, m.N);
+    const mk = originalIndex(k); // the maps' frame
+    const [frameKey, fill] = m.source(k);
+    if (m.loaded === frameKey && m.loadedMap === key && m.loadedMapFrame === mk) return;
+    if (m.loaded !== frameKey) {
+      m.has = fill(m.P);
+      if (m.has) {
+        vertexNormals(m.P, m.N);
+        gl.bindBuffer(gl.ARRAY_BUFFER, m.pos);
+        gl.bufferSubData(gl.ARRAY_BUFFER, 0, m.P);
+        gl.bindBuffer(gl.ARRAY_BUFFER, m.nrm);
+        gl.bufferSubData(gl.ARRAY_BUFFER, 0, m.N);
+      }
     }
-    if (map) {
-      m.L.set(map.levels.subarray(k * V, (k + 1) * V));
+    if (map && (m.loadedMap !== key || m.loadedMapFrame !== mk)) {
+      m.L.set(map.levels.subarray(mk * V, (mk + 1) * V));
       gl.bindBuffer(gl.ARRAY_BUFFER, m.lvl);
       gl.bufferSubData(gl.ARRAY_BUFFER, 0, m.L);
     }
-    m.loaded = k;
+    m.loaded = frameKey;
     m.loadedMap = key;
+    m.loadedMapFrame = mk;
   }
 
   // ------------------------------------------------------------------ camera
 
   function upVector() { return state.up === "z" ? [0, 0, 1] : [0, 1, 0]; }
 
-  function cameraFrame() {
+  const FOV = 35 * Math.PI / 180;
+  const FILL = 0.9; // the box's farthest corner at 90 % of the half-view
+
+  function viewDirection() {
     // Orbit about the animation's centre: yaw about the up axis, pitch towards it.
-    const up = upVector();
     const cy = Math.cos(state.yaw), sy = Math.sin(state.yaw);
     const cp = Math.cos(state.pitch), sp = Math.sin(state.pitch);
-    let dir; // from the target to the eye
-    if (state.up === "z") dir = [sy * cp, -cy * cp, sp];
-    else dir = [sy * cp, sp, cy * cp];
-    const fov = 35 * Math.PI / 180;
-    const dist = (D.fit / Math.sin(fov / 2)) * 1.05 / state.zoom;
+    // from the target to the eye: the front of a +Z-up clip is -Y, of a +Y-up one +Z
+    return state.up === "z" ? [sy * cp, -cy * cp, sp] : [sy * cp, sp, cy * cp];
+  }
+
+  function corners() {
+    const [lo, hi] = D.bbox, out = [];
+    for (let i = 0; i < 8; i++) {
+      out.push([i & 1 ? hi[0] : lo[0], i & 2 ? hi[1] : lo[1], i & 4 ? hi[2] : lo[2]]);
+    }
+    return out;
+  }
+
+  // The distance from the box's centre at which every corner of the box of all frames is
+  // in view (at FILL of the half-width or half-height), looking along -dir.
+  function fitDistance(dir, up, aspect) {
+    const z = norm(dir), x = norm(cross(up, z)), y = cross(z, x);
+    const ty = Math.tan(FOV / 2) * FILL, tx = ty * aspect;
+    let d = 0;
+    for (const c of corners()) {
+      const r = sub(c, D.centre);
+      const rz = dot(r, z);
+      d = Math.max(d, rz + Math.abs(dot(r, x)) / tx, rz + Math.abs(dot(r, y)) / ty);
+    }
+    return d > 0 ? d : 1;
+  }
+
+  function halfAspect() {
+    const W = canvas.width, H = canvas.height;
+    return Math.max(1, Math.floor(W / 2)) / Math.max(1, H);
+  }
+
+  function cameraFrame() {
+    const up = upVector();
+    const dir = viewDirection();
+    if (state.fitDist === null) {
+      state.fitAspect = halfAspect();
+      state.fitDist = fitDistance(dir, up, state.fitAspect);
+    }
+    const dist = state.fitDist / state.zoom;
     const target = [D.centre[0] + state.pan[0], D.centre[1] + state.pan[1], D.centre[2] + state.pan[2]];
     const eye = [target[0] + dir[0] * dist, target[1] + dir[1] * dist, target[2] + dir[2] * dist];
-    return { eye, target, up, fov, dist };
+    return { eye, target, up, fov: FOV, dist };
   }
 
   function sub(a, b) { return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]; }
@@ -272,6 +364,7 @@
     if (canvas.width !== w || canvas.height !== h) {
       canvas.width = w;
       canvas.height = h;
+      if (state.pristine) state.fitDist = null; // refit the untouched view to the new shape
       requestDraw();
     }
   }
@@ -296,6 +389,7 @@
       gl.scissor(x, 0, w, H);
       gl.clearColor(side ? 0.965 : 0.945, side ? 0.965 : 0.945, side ? 0.97 : 0.95, 1);
       gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+      if (!m.has) return; // not decoded yet
       gl.uniform1i(uni.useMap, m.colourable && state.map !== "none" ? 1 : 0);
       gl.bindVertexArray(m.vao);
       gl.drawElements(gl.TRIANGLES, faces.length, gl.UNSIGNED_INT, 0);
@@ -309,7 +403,7 @@
 
   const play = $("play"), scrub = $("scrub"), label = $("frame-label");
   const speed = $("speed"), mapSel = $("map"), flat = $("flat"), upSel = $("up");
-  scrub.max = String(S - 1);
+  scrub.max = String(N - 1);
   upSel.value = state.up;
 
   for (const m of maps) {
@@ -349,10 +443,13 @@
   }
 
   function updateUI() {
-    const k = state.shown, f = D.frames[k];
+    const k = state.shown, f = T[k];
     scrub.value = String(k);
     const secs = (f / fps).toFixed(2);
-    label.textContent = `frame ${f} / ${D.n_frames - 1}  (${secs} s, cluster ${D.labels[k]})`;
+    const o = D.frames[originalIndex(k)];
+    const orig = o !== f ? `, original at frame ${o}` : "";
+    label.textContent = `frame ${f} / ${D.n_frames - 1}  (${secs} s, cluster ${TL[k]}${orig})`;
+    updateDecodeStatus();
     play.textContent = state.playing ? "Pause" : "Play";
     play.setAttribute("aria-pressed", state.playing ? "false" : "true");
     const player = $("player");
@@ -374,7 +471,7 @@
   }
 
   function writeHash() {
-    const parts = [`frame=${D.frames[state.shown]}`];
+    const parts = [`frame=${T[state.shown]}`];
     if (!state.playing) parts.push("paused");
     if (state.map !== "none") parts.push(`map=${state.map}`);
     if (state.speed !== 1) parts.push(`speed=${state.speed}`);
@@ -426,6 +523,8 @@
 
   function resetView() {
     state.yaw = 0.6; state.pitch = 0.25; state.zoom = 1; state.pan = [0, 0, 0];
+    state.fitDist = null; // fitted again to the box of every frame
+    state.pristine = true;
     requestDraw();
   }
 
@@ -438,6 +537,7 @@
   });
   canvas.addEventListener("pointermove", (e) => {
     if (!drag) return;
+    state.pristine = false;
     const dx = e.clientX - drag.x, dy = e.clientY - drag.y;
     drag.x = e.clientX; drag.y = e.clientY;
     const h = canvas.getBoundingClientRect().height || 1;
@@ -457,6 +557,7 @@
   canvas.addEventListener("pointercancel", endDrag);
   canvas.addEventListener("wheel", (e) => {
     e.preventDefault();
+    state.pristine = false;
     state.zoom = Math.max(0.1, Math.min(50, state.zoom * Math.exp(-e.deltaY * 0.0015)));
     requestDraw();
   }, { passive: false });
@@ -495,6 +596,165 @@
       if (!state.playing) writeHash();
       updateUI();
     });
+  }
+
+  // ------------------------------------------------------------------ the in-page decoder
+
+  /* The decode itself, the same code in a Worker and on the main thread (its source is
+   * put into the Worker's Blob: it may use nothing from around it). `job` holds the
+   * stream and the wasm binary (ArrayBuffers); `post(message, transfer)` sends "open"
+   * {frames, vertices}, then "frames" {first, count, positions} cluster by cluster (each
+   * cluster's frames in runs of consecutive frames, in chunks: the handle keeps the last
+   * cluster's basis, so a cluster is paid for once), then "done", or "error" {kind,
+   * message} with libsmsh's status class and one-line message. `pause()` between chunks
+   * lets the main thread breathe. Every allocation is freed whatever happens. */
+  async function smshDecodeJob(createSmsh, job, post, pause) {
+    let M = null, h = 0, buf = 0;
+    const failure = () => ({
+      type: "error",
+      kind: M.UTF8ToString(M._smsh_status_name(M._smsh_last_error())),
+      message: M.UTF8ToString(M._smsh_last_error_message()),
+    });
+    try {
+      M = await createSmsh({ wasmBinary: job.wasm, locateFile: (p) => p,
+        print: () => {}, printErr: () => {} });
+      const n = job.stream.byteLength;
+      const src = M._malloc(Math.max(1, n)), out = M._malloc(4);
+      M.HEAPU8.set(new Uint8Array(job.stream), src);
+      const st = M._smsh_open(src, n, 0, out); // 0: the default limits
+      M._free(src);
+      h = st === 0 ? M.HEAPU32[out >> 2] : 0;
+      M._free(out);
+      if (st !== 0) { post(failure()); return; }
+      const F = M._smsh_frames(h), V = M._smsh_vertices(h);
+      post({ type: "open", frames: F, vertices: V });
+      const label = new Int32Array(F);
+      const order = []; // clusters by their first frame
+      for (let f = 0; f < F; f++) {
+        label[f] = M._smsh_frame_cluster(h, f);
+        if (order.indexOf(label[f]) < 0) order.push(label[f]);
+      }
+      const chunk = Math.max(1, Math.min(32, Math.floor((1 << 22) / Math.max(1, 12 * V))));
+      buf = M._malloc(Math.max(4, chunk * V * 12));
+      for (const j of order) {
+        for (let f = 0; f < F;) {
+          if (label[f] !== j) { f++; continue; }
+          let count = 1;
+          while (f + count < F && label[f + count] === j && count < chunk) count++;
+          const values = count * V * 3;
+          if (M._smsh_decode_frames_f32(h, f, count, buf, values) !== 0) {
+            post(failure());
+            return;
+          }
+          const positions = new Float32Array(M.HEAPF32.buffer, buf, values).slice();
+          post({ type: "frames", first: f, count, positions }, [positions.buffer]);
+          f += count;
+          await pause();
+        }
+      }
+      post({ type: "done" });
+    } catch (err) {
+      post({ type: "error", kind: "InternalError",
+        message: "the decoder could not run: " + (err && err.message ? err.message : String(err)) });
+    } finally {
+      if (M && h) M._smsh_close(h);
+      if (M && buf) M._free(buf);
+    }
+  }
+
+  function updateDecodeStatus() {
+    const status = $("decode-status"), lab = $("decoded-label");
+    if (!inPage) { lab.textContent = "decoded (embedded positions)"; status.hidden = true; return; }
+    const total = D.n_frames;
+    if (decode.error) {
+      lab.textContent = "decoded: the decoder failed";
+      status.textContent = `The stream could not be decoded in the page: ${decode.error.kind}: ${decode.error.message}`;
+      status.className = "error";
+      status.hidden = false;
+      return;
+    }
+    lab.textContent = decode.done
+      ? `decoded in the page (${total} frames, ${(decode.totalMs / 1000).toFixed(2)} s)`
+      : `decoded in the page: ${decode.framesReady} / ${total} frames`;
+    const here = decode.ready[T[state.shown]];
+    status.textContent = here ? "" : `decoding: frame ${T[state.shown]} not yet decoded (${decode.framesReady} / ${total})`;
+    status.className = "";
+    status.hidden = !!here;
+  }
+
+  function onDecoderMessage(msg) {
+    if (decode.error || decode.done) return;
+    if (msg.type === "open") {
+      if (msg.frames !== D.n_frames || msg.vertices !== V) {
+        decode.error = { kind: "InconsistentFramesError", message: `the stream holds ${msg.frames} frames of ${msg.vertices} vertices, the report ${D.n_frames} of ${V}` };
+      } else {
+        decode.positions = new Float32Array(D.n_frames * V * 3);
+      }
+    } else if (msg.type === "frames") {
+      decode.positions.set(msg.positions, msg.first * V * 3);
+      decode.ready.fill(1, msg.first, msg.first + msg.count);
+      decode.framesReady += msg.count;
+      if (decode.firstFramesMs === null) decode.firstFramesMs = performance.now() - decode.startedMs;
+      const f = T[state.shown];
+      if (f >= msg.first && f < msg.first + msg.count) requestDraw();
+    } else if (msg.type === "done") {
+      decode.done = true;
+      decode.totalMs = performance.now() - decode.startedMs;
+    } else if (msg.type === "error") {
+      decode.error = { kind: msg.kind || "InternalError", message: msg.message || "" };
+    }
+    if (decode.error) {
+      if (decode.worker) decode.worker.terminate();
+      requestDraw();
+    }
+    updateDecodeStatus();
+  }
+
+  function decodeOnMainThread(glue, job) {
+    decode.mode = "main";
+    let createSmsh;
+    try {
+      createSmsh = new Function(glue + "\nreturn createSmsh;")();
+    } catch (err) {
+      onDecoderMessage({ type: "error", kind: "InternalError", message: "the decoder could not load: " + err.message });
+      return;
+    }
+    const pause = () => new Promise((r) => setTimeout(r, 0));
+    smshDecodeJob(createSmsh, job, onDecoderMessage, pause);
+  }
+
+  function startDecode() {
+    if (!inPage) return;
+    let glue, job;
+    try {
+      glue = new TextDecoder().decode(bytes64("sm-glue"));
+      job = { stream: bytes64("sm-stream").buffer, wasm: bytes64("sm-wasm").buffer };
+    } catch (err) {
+      onDecoderMessage({ type: "error", kind: "InternalError", message: "the page's stream or decoder is damaged: " + err.message });
+      return;
+    }
+    let worker = null;
+    try {
+      const src = glue + "\n" + smshDecodeJob.toString() +
+        "\nself.onmessage = (e) => smshDecodeJob(createSmsh, e.data, (m, t) => self.postMessage(m, t || []), () => Promise.resolve());\n";
+      const url = URL.createObjectURL(new Blob([src], { type: "text/javascript" }));
+      worker = new Worker(url);
+      URL.revokeObjectURL(url);
+    } catch (err) {
+      worker = null; // no Worker here (or not from a Blob): decode on the main thread
+    }
+    if (!worker) { decodeOnMainThread(glue, job); return; }
+    decode.mode = "worker";
+    decode.worker = worker;
+    let heard = false;
+    worker.onmessage = (e) => { heard = true; onDecoderMessage(e.data); };
+    worker.onerror = (e) => {
+      e.preventDefault();
+      worker.terminate();
+      if (!heard) decodeOnMainThread(glue, { stream: bytes64("sm-stream").buffer, wasm: bytes64("sm-wasm").buffer });
+      else onDecoderMessage({ type: "error", kind: "InternalError", message: "the decoder's worker failed: " + (e.message || "no message") });
+    };
+    worker.postMessage(job, [job.stream, job.wasm]);
   }
 
   // ------------------------------------------------------------------ main loop
@@ -537,13 +797,46 @@
   }
   window.addEventListener("hashchange", readHash);
   readHash();
+  startDecode();
   window.spectrameshPlayer = {
-    get frame() { return D.frames[state.shown]; },
+    get frame() { return T[state.shown]; },
     get playing() { return state.playing; },
     get map() { return state.map; },
     get draws() { return state.draws; },
     get webgl() { return ok; },
-    frames: D.frames.slice(),
+    get up() { return state.up; },
+    frames: T.slice(), // the timeline
+    originalFrames: D.frames.slice(),
+    /** Where the decoded side stands: mode "worker" | "main" | "embedded", frames ready,
+     * done, error {kind, message}, times in ms since the script started. */
+    get decode() {
+      return { mode: decode.mode, framesReady: decode.framesReady, total: D.n_frames,
+        done: decode.done, error: decode.error, firstFramesMs: decode.firstFramesMs,
+        totalMs: decode.totalMs };
+    },
+    /** The decoded positions of a frame, V x 3 flat (null while not decoded). */
+    decodedFrame(frame) {
+      if (!inPage) {
+        const k = nearestShown(frame);
+        if (T[k] !== frame) return null;
+        return Array.from(dequantise(qDecoded, k, new Float32Array(3 * V)));
+      }
+      if (!decode.ready || !decode.ready[frame]) return null;
+      return Array.from(decode.positions.subarray(frame * V * 3, (frame + 1) * V * 3));
+    },
+    /** Whether the decoded side draws a mesh now. */
+    get decodedDrawn() { return !!(meshes && meshes[1].has); },
+    /** The box of every frame's corners in normalised device coordinates of the view. */
+    bboxNDC() {
+      const cam = cameraFrame();
+      const view = lookAt(cam.eye, cam.target, cam.up);
+      const proj = perspective(cam.fov, halfAspect(), cam.dist / 100, cam.dist * 100);
+      return corners().map((c) => {
+        const v = [0, 1, 2, 3].map((r) => view[r] * c[0] + view[4 + r] * c[1] + view[8 + r] * c[2] + view[12 + r]);
+        const p = [0, 1, 2, 3].map((r) => proj[r] * v[0] + proj[4 + r] * v[1] + proj[8 + r] * v[2] + proj[12 + r] * v[3]);
+        return [p[0] / p[3], p[1] / p[3], p[3]];
+      });
+    },
     seek(frame) { seekShown(nearestShown(frame)); updateUI(); },
     setPlaying,
   };
