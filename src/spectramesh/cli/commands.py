@@ -192,7 +192,11 @@ def _add_report_command(sub) -> None:
                    help="quantisation of the player's positions, 8..16 (default 16)")
     s.add_argument("--encode-seconds", type=float, metavar="S",
                    help="the encode time to show (a stream does not record it)")
-    s.add_argument("--up", choices=("y", "z"), default="y", help="the player's up axis")
+    s.add_argument("--up", choices=("y", "z"), default=None,
+                   help="the player's up axis (default: guessed from the data)")
+    s.add_argument("--embed-positions", action="store_true",
+                   help="embed the Python-decoded positions instead of the stream and the "
+                   "WebAssembly decoder (what happens without `make web`)")
     s.add_argument("--title", help="page title (default: the clip's name)")
     _add_read_options(s)
     s.set_defaults(func=_cmd_report)
@@ -206,12 +210,15 @@ def _cmd_report(args) -> int:
     res = report(args.original, args.stream, args.output, rd=args.rd,
                  rd_sequence=args.rd_sequence, budget_mb=args.budget,
                  position_bits=args.bits, encode_seconds=args.encode_seconds, up=args.up,
-                 title=args.title, read_options=_read_options(args), force=args.force)
+                 title=args.title, read_options=_read_options(args), force=args.force,
+                 decode_in_page=False if args.embed_positions else None)
     if not args.quiet:
         shown = (f"all {res.frames} frames" if res.stride == 1 else
                  f"{res.frames_shown} of {res.frames} frames (every {ordinal(res.stride)})")
         f = res.figures
-        print(f"{res.path}: {res.bytes / 1e6:.2f} MB, {shown} in the player; KG "
+        where = "decoded in the page" if res.decoded_in_page else "positions embedded"
+        print(f"{res.path}: {res.bytes / 1e6:.2f} MB, {shown} in the player ({where}, up "
+              f"+{res.up.upper()}); KG "
               f"{f['kg']:.4g} %, LR {f['lr']:.4g}, STED {f['sted']:.4g} "
               f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return 0

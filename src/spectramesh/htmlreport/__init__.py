@@ -154,9 +154,19 @@ def report(original, stream, output, *, decoded: Animation | None = None,
     with atomic_path(output, force=force) as tmp:  # refuses an existing output up front
         d = report_data(original, data, decoded=decoded, encode_seconds=encode_seconds,
                         decode_seconds=decode_seconds)
-        page = render(d, budget_bytes=int(budget_mb * MB), bits=position_bits, title=title,
-                      sources=sources, rd_rows=rows, rd_sequence=rd_sequence, up=up,
-                      stream=data, decoder=decoder, why_embedded=why)
+        opts = dict(budget_bytes=int(budget_mb * MB), bits=position_bits, title=title,
+                    sources=sources, rd_rows=rows, rd_sequence=rd_sequence, up=up)
+        try:
+            page = render(d, **opts, stream=data, decoder=decoder, why_embedded=why)
+        except UsageError:
+            if decoder is None or decode_in_page:
+                raise
+            # the decoder and the stream alone overshoot a small budget: embed positions
+            why = (f"the stream and the decoder ({(len(data) + decoder.nbytes) / MB:.2f} MB) "
+                   f"do not fit the size budget of {budget_mb:g} MB with a frame")
+            warnings.warn(f"the report embeds the Python-decoded positions: {why}",
+                          DecoderMissingWarning, stacklevel=2)
+            page = render(d, **opts, why_embedded=why)
         raw = page.html.encode("utf-8")
         tmp.write_bytes(raw)
     return ReportResult(output, len(raw), original.n_frames, int(page.plan.frames.size),
