@@ -549,7 +549,7 @@ def test_page_decodes_the_stream(browser, page, anim, stream):
     st = b.evaluate("spectrameshPlayer.decode")
     assert st["error"] is None and st["done"] and st["mode"] == "worker", st
     assert st["framesReady"] == st["total"] == anim.n_frames
-    assert 0 < st["firstFramesMs"] <= st["totalMs"]
+    assert 0 < st["startedMs"] <= st["postedMs"] <= st["firstFramesMs"] <= st["totalMs"]
     _decoded_frames(b, anim, codec.decode(stream), (0, 8, 15))
     assert b.evaluate("document.getElementById('decoded-label').textContent").startswith(
         "decoded in the page (16 frames")
@@ -695,5 +695,6 @@ def test_big_report_shows_every_frame(browser, big):
         left, right = _player_halves(b, b.screenshot())
         assert _drawn(right).mean() > 0.02
     assert b.console_errors() == []
-    print(f"\n10k x 175 in Chromium: first frames {st['firstFramesMs']:.0f} ms, all "
-          f"{st['totalMs']:.0f} ms after the script started; page {res.bytes / 1e6:.2f} MB")
+    print(f"\n10k x 175 in Chromium, ms since the navigation: script {st['startedMs']:.0f}, "
+          f"decoder started {st['postedMs']:.0f}, first frame {st['firstFramesMs']:.0f}, all "
+          f"{st['totalMs']:.0f}; page {res.bytes / 1e6:.2f} MB")

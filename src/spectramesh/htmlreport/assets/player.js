@@ -38,6 +38,23 @@
   const T = inPage ? Array.from({ length: D.n_frames }, (_, f) => f) : D.frames;
   const TL = inPage ? D.labels_all : D.labels;
   const N = T.length;
+
+  // The decoded side decoded in the page: F x V x 3 float32, a flag per frame.
+  const decode = {
+    mode: inPage ? "pending" : "embedded", // "worker" | "main" once started
+    ready: inPage ? new Uint8Array(D.n_frames) : null,
+    positions: null,
+    framesReady: 0,
+    done: !inPage,
+    error: null, // {kind, message}
+    // times in ms since the page's navigation began (performance.now())
+    startedMs: performance.now(), // this script started
+    postedMs: null, // the stream and the decoder handed to the worker
+    firstFramesMs: null, // the first batch of decoded frames in hand
+    totalMs: null, // every frame in hand
+  };
+  startDecode(); // first: the decoder starts while the rest of the page is set up
+
   const faces = decode64(D.faces, Uint32Array);
   const qOriginal = decode64(D.original, Uint16Array);
   const qDecoded = inPage ? null : decode64(D.decoded, Uint16Array);
@@ -63,18 +80,6 @@
     draws: 0,
   };
 
-  // The decoded side decoded in the page: F x V x 3 float32, a flag per frame.
-  const decode = {
-    mode: inPage ? "pending" : "embedded", // "worker" | "main" once started
-    ready: inPage ? new Uint8Array(D.n_frames) : null,
-    positions: null,
-    framesReady: 0,
-    done: !inPage,
-    error: null, // {kind, message}
-    startedMs: performance.now(),
-    firstFramesMs: null, // since the script started: the first batch of frames in hand
-    totalMs: null,
-  };
 
   // ------------------------------------------------------------------ frames and time
 
@@ -616,8 +621,10 @@
       message: M.UTF8ToString(M._smsh_last_error_message()),
     });
     try {
+      const t0 = performance.now();
       M = await createSmsh({ wasmBinary: job.wasm, locateFile: (p) => p,
         print: () => {}, printErr: () => {} });
+      const t1 = performance.now();
       const n = job.stream.byteLength;
       const src = M._malloc(Math.max(1, n)), out = M._malloc(4);
       M.HEAPU8.set(new Uint8Array(job.stream), src);
@@ -627,20 +634,24 @@
       M._free(out);
       if (st !== 0) { post(failure()); return; }
       const F = M._smsh_frames(h), V = M._smsh_vertices(h);
-      post({ type: "open", frames: F, vertices: V });
+      post({ type: "open", frames: F, vertices: V, loadMs: t1 - t0, openMs: performance.now() - t1 });
       const label = new Int32Array(F);
       const order = []; // clusters by their first frame
       for (let f = 0; f < F; f++) {
         label[f] = M._smsh_frame_cluster(h, f);
         if (order.indexOf(label[f]) < 0) order.push(label[f]);
       }
+      // chunks of at most 4 MiB (32 frames); the first ones small, so that the first
+      // frame shows as soon as its cluster's basis is built
       const chunk = Math.max(1, Math.min(32, Math.floor((1 << 22) / Math.max(1, 12 * V))));
       buf = M._malloc(Math.max(4, chunk * V * 12));
+      let size = 1;
       for (const j of order) {
         for (let f = 0; f < F;) {
           if (label[f] !== j) { f++; continue; }
           let count = 1;
-          while (f + count < F && label[f + count] === j && count < chunk) count++;
+          while (f + count < F && label[f + count] === j && count < size) count++;
+          size = Math.min(chunk, 2 * size);
           const values = count * V * 3;
           if (M._smsh_decode_frames_f32(h, f, count, buf, values) !== 0) {
             post(failure());
@@ -674,7 +685,7 @@
       return;
     }
     lab.textContent = decode.done
-      ? `decoded in the page (${total} frames, ${(decode.totalMs / 1000).toFixed(2)} s)`
+      ? `decoded in the page (${total} frames, ${((decode.totalMs - decode.postedMs) / 1000).toFixed(2)} s)`
       : `decoded in the page: ${decode.framesReady} / ${total} frames`;
     const here = decode.ready[T[state.shown]];
     status.textContent = here ? "" : `decoding: frame ${T[state.shown]} not yet decoded (${decode.framesReady} / ${total})`;
@@ -689,17 +700,19 @@
         decode.error = { kind: "InconsistentFramesError", message: `the stream holds ${msg.frames} frames of ${msg.vertices} vertices, the report ${D.n_frames} of ${V}` };
       } else {
         decode.positions = new Float32Array(D.n_frames * V * 3);
+        decode.loadMs = msg.loadMs; // the module compiled and instantiated
+        decode.openMs = msg.openMs;
       }
     } else if (msg.type === "frames") {
       decode.positions.set(msg.positions, msg.first * V * 3);
       decode.ready.fill(1, msg.first, msg.first + msg.count);
       decode.framesReady += msg.count;
-      if (decode.firstFramesMs === null) decode.firstFramesMs = performance.now() - decode.startedMs;
+      if (decode.firstFramesMs === null) decode.firstFramesMs = performance.now();
       const f = T[state.shown];
       if (f >= msg.first && f < msg.first + msg.count) requestDraw();
     } else if (msg.type === "done") {
       decode.done = true;
-      decode.totalMs = performance.now() - decode.startedMs;
+      decode.totalMs = performance.now();
     } else if (msg.type === "error") {
       decode.error = { kind: msg.kind || "InternalError", message: msg.message || "" };
     }
@@ -716,13 +729,17 @@
     try {
       createSmsh = new Function(glue + "\nreturn createSmsh;")();
     } catch (err) {
-      onDecoderMessage({ type: "error", kind: "InternalError", message: "the decoder could not load: " + err.message });
+      const msg = { type: "error", kind: "InternalError", message: "the decoder could not load: " + err.message };
+      queueMicrotask(() => onDecoderMessage(msg));
       return;
     }
     const pause = () => new Promise((r) => setTimeout(r, 0));
     smshDecodeJob(createSmsh, job, onDecoderMessage, pause);
   }
 
+  // Called before the rest of the script has run: every message is handled later (worker
+  // messages are tasks, the main thread's decode posts after an await, errors here are
+  // queued), once the player's state exists.
   function startDecode() {
     if (!inPage) return;
     let glue, job;
@@ -730,9 +747,11 @@
       glue = new TextDecoder().decode(bytes64("sm-glue"));
       job = { stream: bytes64("sm-stream").buffer, wasm: bytes64("sm-wasm").buffer };
     } catch (err) {
-      onDecoderMessage({ type: "error", kind: "InternalError", message: "the page's stream or decoder is damaged: " + err.message });
+      const msg = { type: "error", kind: "InternalError", message: "the page's stream or decoder is damaged: " + err.message };
+      queueMicrotask(() => onDecoderMessage(msg));
       return;
     }
+    decode.postedMs = performance.now();
     let worker = null;
     try {
       const src = glue + "\n" + smshDecodeJob.toString() +
@@ -797,7 +816,6 @@
   }
   window.addEventListener("hashchange", readHash);
   readHash();
-  startDecode();
   window.spectrameshPlayer = {
     get frame() { return T[state.shown]; },
     get playing() { return state.playing; },
@@ -808,11 +826,12 @@
     frames: T.slice(), // the timeline
     originalFrames: D.frames.slice(),
     /** Where the decoded side stands: mode "worker" | "main" | "embedded", frames ready,
-     * done, error {kind, message}, times in ms since the script started. */
+     * done, error {kind, message}, times in ms since the navigation began. */
     get decode() {
       return { mode: decode.mode, framesReady: decode.framesReady, total: D.n_frames,
-        done: decode.done, error: decode.error, firstFramesMs: decode.firstFramesMs,
-        totalMs: decode.totalMs };
+        done: decode.done, error: decode.error, loadMs: decode.loadMs, openMs: decode.openMs,
+        startedMs: decode.startedMs, postedMs: decode.postedMs,
+        firstFramesMs: decode.firstFramesMs, totalMs: decode.totalMs };
     },
     /** The decoded positions of a frame, V x 3 flat (null while not decoded). */
     decodedFrame(frame) {
