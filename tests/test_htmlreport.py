@@ -241,6 +241,7 @@ def write_rd_csv(path: Path, anim, rows) -> None:
                         "vertices": anim.n_vertices, "error": ""})
 
 
+@pytest.mark.filterwarnings("error::spectramesh.htmlreport.DecoderMissingWarning")
 def test_rd_chart(anim, stream, tmp_path):
     rd = tmp_path / "rd.csv"
     write_rd_csv(rd, anim, [("bend", "spectramesh", 2.0, 1.0), ("bend", "spectramesh", 4.0, 0.4),
@@ -257,7 +258,8 @@ def test_rd_chart(anim, stream, tmp_path):
     report(anim, stream, tmp_path / "y.html", rd=rd, rd_sequence="b")
 
 
-def test_cli_report(anim, stream, tmp_path, capsys):
+@pytest.mark.filterwarnings("error::spectramesh.htmlreport.DecoderMissingWarning")
+def test_cli_report(anim, stream, decoder, tmp_path, capsys):
     from spectramesh import io
 
     src = tmp_path / "bend.npz"

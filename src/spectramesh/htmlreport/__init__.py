@@ -21,11 +21,11 @@ from ..errors import InputError, UnreadableFileError, UsageError
 from ..runtime.files import atomic_path
 from .data import BIT_PARTS, ReportData, frame_bits, lr_vertex_map, report_data
 from .page import MB, RenderedReport, render
-from .player import FramePlan, plan_frames, player_payload
+from .player import BudgetError, FramePlan, plan_frames, player_payload
 from .view import UpGuess, guess_up
 from .wasm import PageDecoder, find_decoder
 
-__all__ = ["BIT_PARTS", "MB", "DecoderMissingWarning", "FramePlan", "PageDecoder",
+__all__ = ["BIT_PARTS", "MB", "BudgetError", "DecoderMissingWarning", "FramePlan", "PageDecoder",
            "RenderedReport", "ReportData", "ReportResult", "UpGuess", "find_decoder",
            "frame_bits", "guess_up", "lr_vertex_map", "plan_frames", "player_payload",
            "render", "report", "report_data"]
@@ -158,15 +158,15 @@ def report(original, stream, output, *, decoded: Animation | None = None,
                     sources=sources, rd_rows=rows, rd_sequence=rd_sequence, up=up)
         try:
             page = render(d, **opts, stream=data, decoder=decoder, why_embedded=why)
-        except UsageError:
+        except BudgetError:
             if decoder is None or decode_in_page:
                 raise
             # the decoder and the stream alone overshoot a small budget: embed positions
             why = (f"the stream and the decoder ({(len(data) + decoder.nbytes) / MB:.2f} MB) "
                    f"do not fit the size budget of {budget_mb:g} MB with a frame")
+            page = render(d, **opts, why_embedded=why)  # no warning when this fails too
             warnings.warn(f"the report embeds the Python-decoded positions: {why}",
                           DecoderMissingWarning, stacklevel=2)
-            page = render(d, **opts, why_embedded=why)
         raw = page.html.encode("utf-8")
         tmp.write_bytes(raw)
     return ReportResult(output, len(raw), original.n_frames, int(page.plan.frames.size),

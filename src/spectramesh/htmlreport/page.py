@@ -19,7 +19,7 @@ from .._version import __version__
 from ..errors import UsageError
 from . import plots
 from .data import ReportData
-from .player import FramePlan, plan_frames, player_payload
+from .player import BudgetError, FramePlan, plan_frames, player_payload
 from .view import UpGuess, guess_up
 from .wasm import PageDecoder
 
@@ -360,13 +360,15 @@ def render(d: ReportData, *, budget_bytes: int = 30 * MB, bits: int = 16,
         data = json.dumps(payload, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
         note = _player_note(d, plan, bits, payload["step"], budget_bytes, decoder if in_page
                             else None, len(stream) if in_page else 0)
+        if guess is not None:
+            note += _e(f" Up: {guess.reason}; the selector changes it.")
         page = _fill(fixed, data=data, note=note)
         size = len(page.encode("utf-8"))
         if size <= budget_bytes or plan.stride >= o.n_frames:
             break
         room -= size - budget_bytes + plan.bytes_per_frame
     if size > budget_bytes:
-        raise UsageError(f"the report needs {size / MB:.2f} MB with a single frame in the "
+        raise BudgetError(f"the report needs {size / MB:.2f} MB with a single frame in the "
                          f"player, over the budget of {budget_bytes / MB:g} MB")
     return RenderedReport(page, plan, d, in_page, up, guess)
 

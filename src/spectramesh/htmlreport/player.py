@@ -33,6 +33,10 @@ MAPS = {
 COLORMAP = "YlOrRd"  # light where the error is low, so the shape stays readable
 
 
+class BudgetError(UsageError):
+    """The size budget is too small for the page (not even one frame of the player)."""
+
+
 @dataclass(frozen=True)
 class FramePlan:
     """Which frames the player shows: every ``stride``-th, ``frames`` of them."""
@@ -61,7 +65,7 @@ def plan_frames(n_frames: int, n_vertices: int, n_faces: int, budget: int,
 
     Raises
     ------
-    UsageError
+    BudgetError
         When not even one frame (and the faces) fits.
     """
     per_frame = b64_len(n_vertices * (meshes * 3 * 2 + n_maps))
@@ -69,7 +73,7 @@ def plan_frames(n_frames: int, n_vertices: int, n_faces: int, budget: int,
     room = budget - fixed
     if room < per_frame:
         need = (fixed + per_frame) / 1e6
-        raise UsageError(f"the size budget leaves no room for one frame of the player: "
+        raise BudgetError(f"the size budget leaves no room for one frame of the player: "
                          f"it needs {need:.2f} MB more than the rest of the page")
     fit = room // per_frame
     stride = max(1, math.ceil(n_frames / fit))

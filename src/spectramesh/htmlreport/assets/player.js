@@ -713,6 +713,7 @@
     } else if (msg.type === "done") {
       decode.done = true;
       decode.totalMs = performance.now();
+      if (decode.worker) decode.worker.terminate(); // its memory: the stream, the decoder
     } else if (msg.type === "error") {
       decode.error = { kind: msg.kind || "InternalError", message: msg.message || "" };
     }
