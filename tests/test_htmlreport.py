@@ -700,3 +700,20 @@ def test_big_report_shows_every_frame(browser, big):
     print(f"\n10k x 175 in Chromium, ms since the navigation: script {st['startedMs']:.0f}, "
           f"decoder started {st['postedMs']:.0f}, first frame {st['firstFramesMs']:.0f}, all "
           f"{st['totalMs']:.0f}; page {res.bytes / 1e6:.2f} MB")
+
+
+@pytest.mark.slow
+def test_page_decodes_a_ghost_stream(browser, decoder, tmp_path):
+    from spectramesh.codec.ghost import is_ghost_stream
+
+    anim = synthetic.bend_animation(*synthetic.bumpy_sphere(4), frames=12)
+    data = codec.encode(anim, ghost=600, clusters=1)
+    assert is_ghost_stream(data)
+    out = tmp_path / "ghost.html"
+    assert report(anim, data, out).decoded_in_page
+    b = browser
+    _open(b, out.resolve().as_uri() + "#frame=0&paused")
+    st = b.evaluate("spectrameshPlayer.decode")
+    assert st["done"] and st["error"] is None, st
+    _decoded_frames(b, anim, codec.decode(data), (0, 6, 11))
+    assert b.console_errors() == []
