@@ -162,8 +162,9 @@ def report(original, stream, output, *, decoded: Animation | None = None,
             if decoder is None or decode_in_page:
                 raise
             # the decoder and the stream alone overshoot a small budget: embed positions
-            why = (f"the stream and the decoder ({(len(data) + decoder.nbytes) / MB:.2f} MB) "
-                   f"do not fit the size budget of {budget_mb:g} MB with a frame")
+            need = 4 * (len(data) + decoder.nbytes) / 3 / MB  # base64 in the page
+            why = (f"the stream and the decoder ({need:.2f} MB in the page) do not fit the "
+                   f"size budget of {budget_mb:g} MB with a frame")
             page = render(d, **opts, why_embedded=why)  # no warning when this fails too
             warnings.warn(f"the report embeds the Python-decoded positions: {why}",
                           DecoderMissingWarning, stacklevel=2)

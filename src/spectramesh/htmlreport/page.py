@@ -369,7 +369,7 @@ def render(d: ReportData, *, budget_bytes: int = 30 * MB, bits: int = 16,
         room -= size - budget_bytes + plan.bytes_per_frame
     if size > budget_bytes:
         raise BudgetError(f"the report needs {size / MB:.2f} MB with a single frame in the "
-                         f"player, over the budget of {budget_bytes / MB:g} MB")
+                          f"player, over the budget of {budget_bytes / MB:g} MB")
     return RenderedReport(page, plan, d, in_page, up, guess)
 
 
