@@ -684,9 +684,24 @@ def test_big_report_carries_the_stream_not_positions(big, decoder):
 def test_big_report_shows_every_frame(browser, big):
     anim, data, dec, out, res = big
     b = browser
-    _open(b, out.resolve().as_uri() + "#frame=0&paused")
+    # the main thread's long tasks (over 50 ms), to see that it stays free while decoding
+    watch = b.send("Page.addScriptToEvaluateOnNewDocument", {"source": (
+        "window.smLongTasks = []; new PerformanceObserver((l) => { for (const e of "
+        "l.getEntries()) smLongTasks.push([e.startTime, e.duration]); })"
+        ".observe({type: 'longtask', buffered: true});")})
+    try:
+        _open(b, out.resolve().as_uri() + "#frame=0&paused")
+    finally:
+        b.send("Page.removeScriptToEvaluateOnNewDocument", {"identifier": watch["identifier"]})
     st = b.evaluate("spectrameshPlayer.decode")
     assert st["done"] and st["error"] is None and st["framesReady"] == 175, st
+    assert st["mode"] == "worker"
+    # While the worker decodes, the page answers: no long task on its main thread after
+    # the first frame (which came 10 s into decoding on a busy 2-core machine).
+    tasks = b.evaluate("smLongTasks")
+    assert any(t < st["postedMs"] for t, _ in tasks)  # the observer saw the page's set-up
+    busy = [d for t, d in tasks if t > st["firstFramesMs"]]
+    assert max(busy, default=0) < 500, busy
     assert b.evaluate("spectrameshPlayer.frames.length") == 175
     _decoded_frames(b, anim, dec, (0, 87, 174))
     for f in (0, 87, 174):  # each is drawn, and the scrub bar reaches it
