@@ -732,3 +732,23 @@ def test_page_decodes_a_ghost_stream(browser, decoder, tmp_path):
     assert st["done"] and st["error"] is None, st
     _decoded_frames(b, anim, codec.decode(data), (0, 6, 11))
     assert b.console_errors() == []
+
+
+def test_subsampled_original_beside_every_decoded_frame(browser, anim, stream, page, tmp_path):
+    per_frame = plan_frames(anim.n_frames, anim.n_vertices, anim.n_faces, 10**9,
+                            meshes=1).bytes_per_frame
+    out = tmp_path / "strided.html"
+    res = report(anim, stream, out, budget_mb=(page.stat().st_size - 6 * per_frame) / 1e6)
+    assert res.decoded_in_page and res.stride == 2 and res.frames_shown == 8
+    assert "the decoded side and the charts have all of them" in out.read_text("utf-8")
+    b = browser
+    _open(b, out.resolve().as_uri() + "#frame=3&paused")
+    assert b.evaluate("spectrameshPlayer.frames.length") == 16  # every decoded frame
+    assert b.evaluate("spectrameshPlayer.originalFrames") == list(range(0, 16, 2))
+    s = _state(b)
+    assert s["frame"] == 3 and "original at frame 2" in s["label"], s
+    _decoded_frames(b, anim, codec.decode(stream), (3,))
+    b.evaluate("location.hash = 'frame=4&paused'")
+    b.wait_for("spectrameshPlayer.frame === 4")
+    assert "original at" not in _state(b)["label"]
+    assert b.console_errors() == []
