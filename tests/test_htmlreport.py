@@ -269,9 +269,15 @@ def test_cli_report(anim, stream, decoder, tmp_path, capsys):
     out = tmp_path / "r.html"
     assert main(["report", str(src), str(s), "-o", str(out), "--encode-seconds", "2"]) == 0
     err = capsys.readouterr().err
-    assert str(out) in err and "all 16 frames in the player" in err
+    assert str(out) in err and "all 16 frames in the player (decoded in the page" in err
     D = page_data(out)
-    assert D["n_frames"] == 16
+    assert D["n_frames"] == 16 and D["decoder"] == "page"
+    out2 = tmp_path / "r2.html"
+    assert main(["report", str(src), str(s), "-o", str(out2), "--embed-positions",
+                 "--up", "z"]) == 0
+    assert "(positions embedded, up +Z)" in capsys.readouterr().err
+    D2 = page_data(out2)
+    assert D2["decoder"] == "embedded" and D2["up"] == "z"
     assert "2 s" in out.read_text(encoding="utf-8")
     assert main(["report", str(src), str(s), "-o", str(out)]) == 2  # exists
     bad = tmp_path / "bad.smsh"
