@@ -5,6 +5,10 @@ stream's sizes, bit budget and parameters; KG, LR, LR_rel and STED; per-frame ch
 bits, clusters and key-frames, and the rate-distortion point against a ``bench rd`` CSV);
 and a WebGL player with the original and the decoded animation side by side under one
 camera, with per-vertex error colour maps. The file needs no network and no server.
+The decoded side is the stream itself, decoded in the page by libsmsh in WebAssembly
+(:mod:`.wasm`; ``make web``), every frame; without that decoder the report embeds the
+Python-decoded positions and says so. The first view's up axis is guessed from the data
+(:mod:`.view`).
 """
 
 from __future__ import annotations
