@@ -5,10 +5,10 @@
  * these). Every function is safe on untrusted bytes: a defect of the stream is a status
  * code with a one-line message, never a crash.
  *
- * Status today (issue 21, first slice): the container, PARAMS, CLUSTERS, TOOLS,
- * METADATA, ISOLATED and GHOST sections are read and checked, the decoder limits are
- * enforced at smsh_open, and the header, counts, clusters, frame times and the bit
- * budget can be read. Faces and vertex positions are not decoded yet.
+ * What it does: every section is read and checked, the decoder limits are enforced at
+ * smsh_open, the header, counts, clusters, frame times and bit budget can be read, and
+ * faces (smsh_read_faces) and vertex positions (smsh_decode_frames, any frame range, ghost
+ * streams included) are decoded. The same sources build to WebAssembly (make web).
  */
 #ifndef SMSH_H
 #define SMSH_H
