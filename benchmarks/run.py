@@ -939,6 +939,9 @@ def main(argv=None) -> int:
     text += native_section(_load("native.json", None))
     text += web_section(_load("web.json", None))
     text += web_page_section(_load("web_page.json", None))
+    labels = RESULTS / "connectivity_labels.md"  # benchmarks/connectivity_labels.py --write
+    if labels.exists():
+        text += [labels.read_text(encoding="utf-8"), ""]
     if dask:
         text += [
             "## Many clips on Dask",
