@@ -370,8 +370,9 @@ def test_engine_native_without_the_library_is_a_usage_error(tmp_path, monkeypatc
         decode(data, engine="native")
     with pytest.raises(Exception, match="engine must be one of"):
         decode(data, engine="fast")
-    np.testing.assert_array_equal(io.read(tmp_path / "w.npz").vertices,
-                                  decode(data, engine="auto").vertices)
+    # the CLI writes the .npz frame by frame (decode_frames): decode()'s frames to rounding
+    np.testing.assert_allclose(io.read(tmp_path / "w.npz").vertices,
+                               decode(data, engine="auto").vertices, rtol=0, atol=1e-13)
 
 
 def test_engine_auto_finds_the_source_build_and_the_environment(monkeypatch, tmp_path):
