@@ -39,6 +39,21 @@ def chromium_path() -> str | None:
     return None
 
 
+def chromium_for_tests(width: int, height: int) -> Chromium:
+    """Start the browser for a page test; skip the test where there is none, but fail in
+    CI (``$CI`` set), where .ci/run installs it."""
+    import pytest  # only the page tests call this: the client itself needs no pytest
+
+    exe = chromium_path()
+    if exe is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is missing in CI: .ci/run installs it (apt-get install "
+                        "chromium)")
+        pytest.skip("chromium is not installed (apt-get install chromium): the page tests "
+                    "in a real browser are skipped")
+    return Chromium(exe, width=width, height=height)
+
+
 class CDPError(RuntimeError):
     """The browser answered a command with an error, or did not answer in time."""
 

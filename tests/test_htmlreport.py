@@ -391,16 +391,9 @@ def test_report_guesses_up_unless_told(fox, tmp_path):
 
 @pytest.fixture(scope="module")
 def browser():
-    from cdp import Chromium, chromium_path
+    from cdp import chromium_for_tests
 
-    exe = chromium_path()
-    if exe is None:
-        if os.environ.get("CI"):
-            pytest.fail("chromium is missing in CI: .ci/run installs it (apt-get install "
-                        "chromium)")
-        pytest.skip("chromium is not installed (apt-get install chromium): the page tests "
-                    "in a real browser are skipped")
-    b = Chromium(exe, width=1100, height=900)
+    b = chromium_for_tests(1100, 900)
     yield b
     b.close()
 

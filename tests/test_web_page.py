@@ -93,16 +93,9 @@ def server(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser(server):
-    from cdp import Chromium, chromium_path
+    from cdp import chromium_for_tests
 
-    exe = chromium_path()
-    if exe is None:
-        if os.environ.get("CI"):
-            pytest.fail("chromium is missing in CI: .ci/run installs it (apt-get install "
-                        "chromium)")
-        pytest.skip("chromium is not installed (apt-get install chromium): the page tests "
-                    "in a real browser are skipped")
-    b = Chromium(exe, width=1000, height=700)
+    b = chromium_for_tests(1000, 700)
     yield b
     b.close()
 

@@ -22,6 +22,7 @@ memory map would kill the process with SIGBUS.
 from __future__ import annotations
 
 import os
+from abc import ABC, abstractmethod
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,7 @@ from ..errors import (
 __all__ = ["FrameSource", "InMemoryFrames", "PositionalFrames"]
 
 
-class FrameSource:
+class FrameSource(ABC):
     """The frames of one animation, read on demand.
 
     Attributes
@@ -86,12 +87,12 @@ class FrameSource:
         self.extras = dict(extras or {})
 
     # -- what a subclass provides -------------------------------------------------------
+    @abstractmethod
     def _read(self, start: int, stop: int) -> np.ndarray:
         """Return frames ``start:stop`` as stored, ``(stop - start, V, 3)``."""
-        raise NotImplementedError
 
-    def close(self) -> None:
-        """Release the file (frames can no longer be read)."""
+    def close(self) -> None:  # noqa: B027 - a source over memory holds no file
+        """Release the file (frames can no longer be read); nothing for a source in memory."""
 
     # -- the public reads ---------------------------------------------------------------
     def __len__(self) -> int:
